@@ -1,0 +1,22 @@
+"""partcb: partitioned Craig-Bampton model reduction for structural control.
+
+Implements Liu & Onoda, "Partitioned Model Reduction for Large Space Structural
+Control Problem": the model is partitioned into subdomains, each gets a Craig-Bampton
+representation with the actuator/sensor DOF kept physical, and the interface DOF are
+eliminated through the paper's theorem ``D = Km^-1 Kd T~ eta = T eta``.
+"""
+
+from .model import ModelError, PartcbError, StructuralModel, parse_dofs, retained_dofs
+from .truss import lattice_truss, paper_truss, truss_model
+
+__all__ = [
+    "ModelError",
+    "PartcbError",
+    "StructuralModel",
+    "parse_dofs",
+    "retained_dofs",
+    "paper_truss",
+    "truss_model",
+    "lattice_truss",
+]
+__version__ = "0.1.0"

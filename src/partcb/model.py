@@ -1,0 +1,275 @@
+"""The structural control model of Eq. (1): ``M D'' + C D' + K D = B0 u``, ``Y = S1 D + S2 D'``.
+
+A `StructuralModel` is an immutable, validated container of sparse matrices plus the
+DOF labels (node id and direction) that let users name DOF as ``"1203:UY"``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = [
+    "PartcbError",
+    "ModelError",
+    "StructuralModel",
+    "parse_dofs",
+    "retained_dofs",
+]
+
+#: Directions of the usual six nodal DOF, in their conventional order.
+DIRECTIONS = ("UX", "UY", "UZ", "RX", "RY", "RZ")
+
+
+class PartcbError(Exception):
+    """Base class of all errors partcb raises on purpose."""
+
+
+class ModelError(PartcbError, ValueError):
+    """A model matrix, label or option is invalid."""
+
+
+def _as_csr(A, name: str) -> sp.csr_matrix:
+    if sp.issparse(A):
+        A = sp.csr_matrix(A, dtype=float)
+    else:
+        A = np.asarray(A, dtype=float)
+        if A.ndim == 1:
+            A = A[:, None]
+        if A.ndim != 2:
+            raise ModelError(f"{name} must be a 2-D matrix, got an array of shape {A.shape}")
+        A = sp.csr_matrix(A)
+    A.sum_duplicates()
+    A.eliminate_zeros()
+    if A.nnz and not np.all(np.isfinite(A.data)):
+        bad = np.flatnonzero(~np.isfinite(A.data))[0]
+        row = np.searchsorted(A.indptr, bad, side="right") - 1
+        raise ModelError(
+            f"{name} has a non-finite entry ({A.data[bad]}) at ({row}, {A.indices[bad]})"
+        )
+    return A
+
+
+def _check_symmetric(A: sp.csr_matrix, name: str, rtol: float) -> None:
+    if A.nnz == 0:
+        return
+    D = (A - A.T).tocoo()
+    if D.nnz == 0:
+        return
+    k = int(np.argmax(np.abs(D.data)))
+    scale = float(np.abs(A.data).max())
+    if abs(D.data[k]) > rtol * scale:
+        raise ModelError(
+            f"{name} is not symmetric: max |{name} - {name}'| = {abs(D.data[k]):.3g} "
+            f"at ({D.row[k]}, {D.col[k]}), relative to max |{name}| = {scale:.3g}"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class StructuralModel:
+    """Second-order structural control model, Eq. (1) of the paper.
+
+    Parameters
+    ----------
+    K, M : sparse matrix, shape (N, N)
+        Stiffness and mass, symmetric. ``M`` may be lumped or consistent.
+    C : sparse matrix, shape (N, N), optional
+        Viscous damping.
+    B0 : sparse matrix, shape (N, p), optional
+        Input (actuator) influence matrix.
+    S1, S2 : sparse matrix, shape (q, N), optional
+        Displacement and velocity sensor matrices. If only one is given the other
+        is taken as zero of the same shape.
+    dof_nodes : array of int, shape (N,), optional
+        Node id of each DOF (``-1`` where unknown).
+    dof_dirs : sequence of str, shape (N,), optional
+        Direction of each DOF (``"UX"``, ..., ``"RZ"``, or any short name).
+    node_ids, node_coords : arrays, optional
+        Node ids and their coordinates, shape (n_nodes,) and (n_nodes, 3).
+    name : str
+        A short name used in reports.
+    symmetry_rtol : float
+        Relative tolerance of the symmetry check of K, M and C.
+
+    Notes
+    -----
+    Matrices are converted to CSR, validated once here (square, same size,
+    symmetric, finite, non-negative mass diagonal) and never mutated afterwards;
+    derive variants with `dataclasses.replace`.
+    """
+
+    K: sp.csr_matrix
+    M: sp.csr_matrix
+    C: sp.csr_matrix | None = None
+    B0: sp.csr_matrix | None = None
+    S1: sp.csr_matrix | None = None
+    S2: sp.csr_matrix | None = None
+    dof_nodes: np.ndarray | None = None
+    dof_dirs: tuple[str, ...] | None = None
+    node_ids: np.ndarray | None = None
+    node_coords: np.ndarray | None = None
+    name: str = "model"
+    symmetry_rtol: float = 1e-10
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        K = _as_csr(self.K, "K")
+        if K.shape[0] != K.shape[1]:
+            raise ModelError(f"K must be square, got shape {K.shape}")
+        n = K.shape[0]
+        if n == 0:
+            raise ModelError("K is empty (0 DOF)")
+        set_(self, "K", K)
+        for name in ("M", "C"):
+            A = getattr(self, name)
+            if A is None:
+                continue
+            A = _as_csr(A, name)
+            if A.shape != (n, n):
+                raise ModelError(f"{name} has shape {A.shape}, but K has shape {(n, n)}")
+            set_(self, name, A)
+        for name in ("K", "M", "C"):
+            A = getattr(self, name)
+            if A is not None:
+                _check_symmetric(A, name, self.symmetry_rtol)
+        dM = self.M.diagonal()
+        if np.any(dM < 0):
+            i = int(np.argmin(dM))
+            raise ModelError(f"M has a negative diagonal entry {dM[i]:.3g} at DOF {i}")
+        dK = K.diagonal()
+        if np.any(dK < 0):
+            i = int(np.argmin(dK))
+            raise ModelError(f"K has a negative diagonal entry {dK[i]:.3g} at DOF {i}")
+        if self.B0 is not None:
+            B0 = _as_csr(self.B0, "B0")
+            if B0.shape[0] != n:
+                raise ModelError(f"B0 has {B0.shape[0]} rows, but the model has {n} DOF")
+            set_(self, "B0", B0)
+        S1, S2 = self.S1, self.S2
+        if S1 is not None:
+            S1 = _as_csr(S1, "S1")
+        if S2 is not None:
+            S2 = _as_csr(S2, "S2")
+        if S1 is None and S2 is not None:
+            S1 = sp.csr_matrix(S2.shape)
+        if S2 is None and S1 is not None:
+            S2 = sp.csr_matrix(S1.shape)
+        if S1 is not None:
+            for name, S in (("S1", S1), ("S2", S2)):
+                if S.shape[1] != n:
+                    raise ModelError(f"{name} has {S.shape[1]} columns, but the model has {n} DOF")
+            if S1.shape != S2.shape:
+                raise ModelError(f"S1 has shape {S1.shape} but S2 has shape {S2.shape}")
+        set_(self, "S1", S1)
+        set_(self, "S2", S2)
+        if self.dof_nodes is not None:
+            nodes = np.asarray(self.dof_nodes, dtype=np.int64)
+            if nodes.shape != (n,):
+                raise ModelError(f"dof_nodes has shape {nodes.shape}, expected ({n},)")
+            set_(self, "dof_nodes", nodes)
+        if self.dof_dirs is not None:
+            dirs = tuple(str(d) for d in self.dof_dirs)
+            if len(dirs) != n:
+                raise ModelError(f"dof_dirs has {len(dirs)} entries, expected {n}")
+            set_(self, "dof_dirs", dirs)
+        if self.node_coords is not None:
+            xyz = np.asarray(self.node_coords, dtype=float)
+            ids = np.asarray(self.node_ids if self.node_ids is not None else [], dtype=np.int64)
+            if xyz.ndim != 2 or xyz.shape[0] != ids.shape[0]:
+                raise ModelError("node_coords must have one row per entry of node_ids")
+            set_(self, "node_coords", xyz)
+            set_(self, "node_ids", ids)
+
+    @property
+    def n_dof(self) -> int:
+        """Number of DOF, N."""
+        return self.K.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        """Number of inputs p (columns of B0)."""
+        return 0 if self.B0 is None else self.B0.shape[1]
+
+    @property
+    def n_outputs(self) -> int:
+        """Number of outputs q (rows of S1 and S2)."""
+        return 0 if self.S1 is None else self.S1.shape[0]
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """DOF labels ``"node:DIR"``; the index as a string where unknown."""
+        if self.dof_nodes is None:
+            return tuple(str(i) for i in range(self.n_dof))
+        dirs = self.dof_dirs or ("",) * self.n_dof
+        return tuple(
+            f"{nd}:{d}" if nd >= 0 else str(i)
+            for i, (nd, d) in enumerate(zip(self.dof_nodes, dirs, strict=True))
+        )
+
+    def with_(self, **changes) -> StructuralModel:
+        """Return a validated copy with some fields replaced."""
+        return dataclasses.replace(self, **changes)
+
+
+def parse_dofs(model: StructuralModel, spec: str | Iterable[int | str]) -> np.ndarray:
+    """Turn DOF given by index or ``node:direction`` label into sorted unique indices.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    spec : str or iterable
+        A comma-separated string (``"12,40,1203:UY"``) or a sequence of ints and labels.
+
+    Returns
+    -------
+    ndarray of int
+        Sorted unique DOF indices.
+    """
+    if isinstance(spec, str):
+        items: Sequence = [s.strip() for s in spec.split(",") if s.strip()]
+    else:
+        items = list(spec)
+    n = model.n_dof
+    lookup: dict[str, int] | None = None
+    out = []
+    for item in items:
+        if isinstance(item, (int, np.integer)) or (isinstance(item, str) and item.isdigit()):
+            i = int(item)
+            if not 0 <= i < n:
+                raise ModelError(f"DOF index {i} is out of range (the model has {n} DOF)")
+            out.append(i)
+            continue
+        if lookup is None:
+            lookup = {lab.upper(): k for k, lab in enumerate(model.labels)}
+        key = str(item).upper()
+        if key not in lookup:
+            raise ModelError(f"unknown DOF label {item!r} (expected node:direction, e.g. 12:UX)")
+        out.append(lookup[key])
+    return np.unique(np.asarray(out, dtype=np.int64))
+
+
+def retained_dofs(model: StructuralModel, extra: str | Iterable[int | str] = ()) -> np.ndarray:
+    """The retained set ``d^s``: DOF of B0, S1, S2 plus designer-chosen DOF.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    extra : str or iterable
+        Additional DOF to retain, by index or label.
+
+    Returns
+    -------
+    ndarray of int
+        Sorted unique retained DOF indices.
+    """
+    parts = [parse_dofs(model, extra)]
+    if model.B0 is not None:
+        parts.append(np.unique(model.B0.tocoo().row))
+    for S in (model.S1, model.S2):
+        if S is not None:
+            parts.append(np.unique(S.tocoo().col))
+    return np.unique(np.concatenate(parts).astype(np.int64))

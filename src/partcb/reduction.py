@@ -1,0 +1,652 @@
+"""The partitioned reduction of Liu & Onoda (Eq. 4-15) and the reduced control model (16-18).
+
+Data flow: `StructuralModel` + `Partition` + retained DOF -> fixed-interface modes of
+every subdomain (Eq. 5) -> the basis ``T`` of Eq. (13) -> `project` -> `ReducedModel`
+(Eq. 14-15), whose `ReducedModel.state_space` gives Eq. (18).
+
+Notes
+-----
+Writing ``T = Km^-1 Kd T~`` out block by block (``o`` = every ordinary DOF, ``s`` =
+every retained DOF, ``o_i``/``s_i`` those of subdomain i)::
+
+    T[s, q_i] = 0              T[s, s] = I
+    T[o, q_i] = K_oo^-1 E_i k_i^o Phi_i^o
+    T[o, s_i] = -K_oo^-1 E_i k_i^os
+
+with ``E_i`` the injection of ``o_i`` into ``o``. When a retained DOF lies on a
+subdomain boundary the theorem's hypothesis fails: ``Kd (I - Psi~)`` is then not
+``Km`` but the block upper-triangular ``[[K_oo, K^x_os], [0, blockdiag(k_i^s)]]``, where
+``K^x_os`` holds the couplings ``K[o_j, s_i]`` for ``j != i``. Inverting it gives the same
+formula with ``E_i k_i^os`` replaced by the global coupling ``K[o, s_i]``::
+
+    T[o, s] = -K_oo^-1 K[o, s]
+
+which equals the first form when the hypothesis holds (then ``K[o_j, s_i] = 0``). So
+one block solve with one factorization of ``K_oo`` gives T in every case; neither
+``Psi~`` nor the constraint modes of Eq. (4) are ever formed.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Sequence
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from .model import ModelError, PartcbError, StructuralModel, retained_dofs
+from .partition import Partition
+from .solvers import Factor, SingularMatrixError, factorize, fix_signs, lowest_modes
+
+__all__ = [
+    "FreeFreeError",
+    "SubdomainModes",
+    "Basis",
+    "ReducedModel",
+    "fixed_interface_modes",
+    "partitioned_basis",
+    "literal_matrices",
+    "literal_basis",
+    "project",
+    "reduce",
+]
+
+
+class FreeFreeError(PartcbError, ValueError):
+    """``K_oo`` is singular: the retained DOF do not restrain all rigid-body motion."""
+
+
+@dataclass(frozen=True, eq=False)
+class SubdomainModes:
+    """Fixed-interface normal modes of one subdomain (Eq. 5).
+
+    Attributes
+    ----------
+    index : int
+        Subdomain number i.
+    o, s : ndarray of int
+        Global indices of its ordinary and retained DOF.
+    omega2 : ndarray, shape (n_iq,)
+        Eigenvalues ``lambda^o`` (ascending).
+    Phi : ndarray, shape (len(o), n_iq)
+        Mass-normalised eigenvectors ``Phi_i^o``.
+    """
+
+    index: int
+    o: np.ndarray
+    s: np.ndarray
+    omega2: np.ndarray
+    Phi: np.ndarray
+
+    @property
+    def n_q(self) -> int:
+        """Number of kept modes n_iq."""
+        return self.Phi.shape[1]
+
+
+@dataclass(frozen=True, eq=False)
+class Basis:
+    """A reduction basis ``D = T eta`` and what made it.
+
+    Attributes
+    ----------
+    T : ndarray, shape (N, N_r)
+        The transformation (Eq. 13 for the partitioned method).
+    retained : ndarray of int
+        Retained physical DOF.
+    info : dict
+        Settings, sizes and timings (JSON-serialisable).
+    """
+
+    T: np.ndarray
+    retained: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+def _subdomain_eig(K_i: sp.spmatrix, M_i: sp.spmatrix, n_q: int, solver: str, shift: float):
+    # module-level so that process pools and Dask can ship it
+    return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name="k_i^o")
+
+
+def fixed_interface_modes(
+    model: StructuralModel,
+    partition: Partition,
+    retained: np.ndarray,
+    n_modes: Sequence[int],
+    *,
+    solver: str = "auto",
+    shift: float = 0.0,
+    executor: Executor | None = None,
+) -> list[SubdomainModes]:
+    """Fixed-interface normal modes of every subdomain, Eq. (5).
+
+    Parameters
+    ----------
+    model : StructuralModel
+    partition : Partition
+    retained : ndarray of int
+        Retained DOF (clamped in every subdomain problem).
+    n_modes : sequence of int
+        n_iq for each subdomain.
+    solver : str
+        Factorization back end for the shift-invert eigen-solves.
+    shift : float
+        Spectral shift (negative for singular ``k_i^o``).
+    executor : concurrent.futures.Executor, optional
+        Runs the independent subdomain problems in parallel.
+
+    Returns
+    -------
+    list of SubdomainModes
+    """
+    n_modes = [int(n) for n in n_modes]
+    if len(n_modes) != partition.n_subdomains:
+        raise ModelError(
+            f"{len(n_modes)} mode counts given for {partition.n_subdomains} subdomains"
+        )
+    is_s = np.zeros(model.n_dof, dtype=bool)
+    is_s[retained] = True
+    jobs = []
+    for i, n_q in enumerate(n_modes):
+        d = partition.dofs(i)
+        o, s = d[~is_s[d]], d[is_s[d]]
+        if n_q < 0 or n_q > o.size:
+            raise ModelError(f"subdomain {i} has {o.size} ordinary DOF; cannot keep {n_q} modes")
+        jobs.append((i, o, s, n_q))
+    args = [(model.K[o][:, o], model.M[o][:, o], n_q, solver, shift) for _, o, _, n_q in jobs]
+    if executor is None:
+        results = [_subdomain_eig(*a) for a in args]
+    else:
+        results = list(executor.map(_subdomain_eig, *zip(*args, strict=True)))
+    return [
+        SubdomainModes(i, o, s, w, V) for (i, o, s, _), (w, V) in zip(jobs, results, strict=True)
+    ]
+
+
+def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
+    """Factor ``K_oo``; detect singularity (rigid-body motion left free by the retained DOF).
+
+    Returns ``(factor, Z, shift)`` where ``Z`` is an ``M_oo``-orthonormal basis of the
+    null space of ``K_oo`` (empty if it is non-singular) and ``factor`` is of
+    ``K_oo - shift M_oo``.
+    """
+    try:
+        F = factorize(K_oo, solver=solver, name="K_oo")
+        if not _looks_singular(F, K_oo, M_oo):
+            return F, np.zeros((K_oo.shape[0], 0)), 0.0
+    except SingularMatrixError:
+        pass
+    if free_free == "error":
+        raise FreeFreeError(
+            "K_oo (K without the retained DOF) is singular: the retained DOF do not restrain "
+            "every rigid-body motion (a free-free structure). Use free_free='auto' "
+            "(CLI: --free-free) for a mass-shifted factorization with rigid-body modes kept."
+        )
+    d = K_oo.diagonal() / np.maximum(M_oo.diagonal(), np.finfo(float).tiny)
+    alpha = 1e-6 * float(np.median(d[np.isfinite(d) & (d > 0)]))
+    shift = -alpha
+    F = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
+    w, V = lowest_modes(K_oo, M_oo, min(7, K_oo.shape[0] - 1), factor=F, shift=shift)
+    Z = V[:, np.abs(w) < 1e-3 * alpha]
+    return F, Z, shift
+
+
+def _looks_singular(F: Factor, K: sp.spmatrix, M: sp.spmatrix) -> bool:
+    # Two steps of inverse iteration: a (near-)null vector dominates at once if K is
+    # singular even when the factorization swallowed the zero pivot as round-off.
+    x = np.ones(K.shape[0]) + np.linspace(0, 1, K.shape[0])
+    for _ in range(2):
+        x = F.solve(M @ x)
+        nrm = np.sqrt(x @ (M @ x))
+        if not np.isfinite(nrm) or nrm == 0:
+            return True
+        x /= nrm
+    lam = float(x @ (K @ x))
+    dM = M.diagonal()
+    massive = dM > 0
+    if not massive.any():
+        return False
+    scale = float(np.max(K.diagonal()[massive] / dM[massive]))
+    return lam < 1e-12 * scale
+
+
+def _solve_K_oo(F: Factor, K_oo, M_oo, Z: np.ndarray, shift: float, R: np.ndarray) -> np.ndarray:
+    """``K_oo^-1 R``; for singular ``K_oo`` the M-orthogonal pseudo-solution of ``P R``.
+
+    With a null space ``Z`` the right-hand side is made consistent by inertia relief
+    (``P = I - M Z Z'``) and solved by iterative refinement on the shifted factor.
+    """
+    if Z.shape[1] == 0:
+        return F.solve(R)
+    R = R - M_oo @ (Z @ (Z.T @ R))
+    X = np.zeros_like(R)
+    nrm = np.linalg.norm(R, axis=0)
+    nrm[nrm == 0] = 1.0
+    for _ in range(100):
+        res = R - K_oo @ X
+        if np.max(np.linalg.norm(res, axis=0) / nrm) < 1e-13:
+            break
+        X += F.solve(res)
+        X -= Z @ (Z.T @ (M_oo @ X))
+    else:
+        warnings.warn("shifted solve for T did not converge to 1e-13", RuntimeWarning, stacklevel=3)
+    return X
+
+
+def partitioned_basis(
+    model: StructuralModel,
+    partition: Partition,
+    n_modes: Sequence[int],
+    *,
+    retained: np.ndarray | None = None,
+    solver: str = "auto",
+    free_free: Literal["auto", "error"] = "auto",
+    executor: Executor | None = None,
+) -> Basis:
+    """The basis ``T`` of the paper's theorem, Eq. (13), for any placement of retained DOF.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    partition : Partition
+    n_modes : sequence of int
+        Fixed-interface modes kept per subdomain (n_iq).
+    retained : ndarray of int, optional
+        Retained DOF ``d^s`` (default: DOF of B0, S1, S2).
+    solver : str
+        Factorization back end.
+    free_free : {"auto", "error"}
+        What to do if ``K_oo`` is singular (rigid-body motion not restrained by the
+        retained DOF): handle it (mass-shifted factorization, inertia-relief of the
+        right-hand sides, rigid-body null space added to the basis) or raise
+        `FreeFreeError`.
+    executor : Executor, optional
+        Parallel runner of the subdomain eigen-solves.
+
+    Returns
+    -------
+    Basis
+        ``T`` with columns ordered ``[q_1, s_1, q_2, s_2, ...]`` (``eta`` of Eq. 9),
+        followed by the rigid-body null-space vectors in the free-free case.
+    """
+    if partition.n_dof != model.n_dof:
+        raise ModelError(
+            f"the partition covers {partition.n_dof} DOF but the model has {model.n_dof}"
+        )
+    retained = retained_dofs(model) if retained is None else np.unique(retained)
+    if retained.size and (retained.min() < 0 or retained.max() >= model.n_dof):
+        raise ModelError("a retained DOF is out of range")
+    tic = time.perf_counter()
+    times: dict[str, float] = {}
+    is_s = np.zeros(model.n_dof, dtype=bool)
+    is_s[retained] = True
+    o = np.flatnonzero(~is_s)
+    pos_o = np.full(model.n_dof, -1)
+    pos_o[o] = np.arange(o.size)
+    K_oo = model.K[o][:, o]
+    M_oo = model.M[o][:, o]
+
+    t0 = time.perf_counter()
+    F, Z, shift = _factor_K_oo(K_oo, M_oo, solver, free_free)
+    times["factor_K_oo"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    subs = fixed_interface_modes(
+        model, partition, retained, n_modes, solver=solver, shift=shift, executor=executor
+    )
+    times["subdomain_modes"] = time.perf_counter() - t0
+
+    n_r = sum(sm.n_q + sm.s.size for sm in subs)
+    R = np.zeros((o.size, n_r))
+    s_cols, s_dofs = [], []
+    c = 0
+    for sm in subs:
+        if sm.n_q:
+            R[pos_o[sm.o], c : c + sm.n_q] = model.K[sm.o][:, sm.o] @ sm.Phi
+        c += sm.n_q
+        s_cols.extend(range(c, c + sm.s.size))
+        s_dofs.extend(sm.s)
+        c += sm.s.size
+    s_cols, s_dofs = np.asarray(s_cols, int), np.asarray(s_dofs, int)
+    if s_dofs.size:
+        R[:, s_cols] = -(model.K[o][:, s_dofs]).toarray()
+
+    t0 = time.perf_counter()
+    T_o = _solve_K_oo(F, K_oo, M_oo, Z, shift, R)
+    times["solve_T"] = time.perf_counter() - t0
+    del R
+    T = np.zeros((model.n_dof, n_r + Z.shape[1]))
+    T[o, :n_r] = T_o
+    T[s_dofs, s_cols] = 1.0
+    T[o, n_r:] = Z
+    times["total"] = time.perf_counter() - tic
+    info = {
+        "method": "partitioned",
+        "n_subdomains": partition.n_subdomains,
+        "subdomain_sizes": partition.sizes.tolist(),
+        "n_modes": [sm.n_q for sm in subs],
+        "n_retained": [int(sm.s.size) for sm in subs],
+        "n_rigid_null": int(Z.shape[1]),
+        "shift": shift,
+        "solver": getattr(F, "backend", "?"),
+        "times_s": times,
+        "subdomain_omega2": [sm.omega2.tolist() for sm in subs],
+    }
+    return Basis(T, retained, info)
+
+
+def literal_matrices(
+    model: StructuralModel,
+    partition: Partition,
+    retained: np.ndarray,
+    subs: Sequence[SubdomainModes],
+) -> dict[str, np.ndarray]:
+    """Dense ``Psi~``, ``T~``, ``Kd``, ``Km`` of Eq. (9)-(11), in global DOF order.
+
+    For small models only: this is the literal construction the theorem path is
+    tested against.
+
+    Returns
+    -------
+    dict
+        ``Psi``, ``Ttilde``, ``Kd``, ``Km`` (dense arrays).
+    """
+    N = model.n_dof
+    K = model.K.toarray()
+    is_s = np.zeros(N, dtype=bool)
+    is_s[retained] = True
+    Psi = np.zeros((N, N))
+    n_r = sum(sm.n_q + sm.s.size for sm in subs)
+    Tt = np.zeros((N, n_r))
+    Kd = np.zeros((N, N))
+    Km = np.zeros((N, N))
+    o_all = np.flatnonzero(~is_s)
+    Km[np.ix_(o_all, o_all)] = K[np.ix_(o_all, o_all)]
+    c = 0
+    for sm in subs:
+        o, s = sm.o, sm.s
+        k_o = K[np.ix_(o, o)]
+        others = np.setdiff1d(np.arange(N), np.concatenate([o, s]))
+        Psi[np.ix_(o, others)] = -np.linalg.solve(k_o, K[np.ix_(o, others)])  # Eq. 4
+        Tt[o, c : c + sm.n_q] = sm.Phi
+        c += sm.n_q
+        Tt[np.ix_(o, np.arange(c, c + s.size))] = -np.linalg.solve(k_o, K[np.ix_(o, s)])
+        Tt[s, np.arange(c, c + s.size)] = 1.0
+        c += s.size
+        Kd[np.ix_(o, o)] = k_o
+        Kd[np.ix_(s, s)] = K[np.ix_(s, s)]
+        Km[np.ix_(s, s)] = K[np.ix_(s, s)]
+    return {"Psi": Psi, "Ttilde": Tt, "Kd": Kd, "Km": Km}
+
+
+def literal_basis(
+    model: StructuralModel,
+    partition: Partition,
+    retained: np.ndarray,
+    subs: Sequence[SubdomainModes],
+) -> np.ndarray:
+    """``T = (I - Psi~)^-1 T~`` by a direct dense solve of Eq. (9) (small models only)."""
+    L = literal_matrices(model, partition, retained, subs)
+    return np.linalg.solve(np.eye(model.n_dof) - L["Psi"], L["Ttilde"])
+
+
+def _congruence(A: sp.spmatrix, T: np.ndarray, block: int = 256) -> np.ndarray:
+    """``T' A T`` in column blocks, so no second N x N_r array is held."""
+    n = T.shape[1]
+    out = np.empty((n, n))
+    for j in range(0, n, block):
+        out[:, j : j + block] = T.T @ (A @ T[:, j : j + block])
+    return 0.5 * (out + out.T)
+
+
+@dataclass(frozen=True, eq=False)
+class ReducedModel:
+    """A reduced control model: Eq. (14)-(16) and its modal form Eq. (17)-(18).
+
+    Attributes
+    ----------
+    method : str
+        Reduction method that made it.
+    omega2 : ndarray, shape (N_r,)
+        Reduced eigenvalues ``omega*^2``, ascending (Eq. 15).
+    Phi : ndarray, shape (N_r, N_r)
+        Reduced eigenvectors, ``Phi*' M* Phi* = I``, sign-fixed.
+    K_red, M_red : ndarray, shape (N_r, N_r)
+        ``K* = T'KT`` and ``M* = T'MT`` (Eq. 14).
+    B_red : ndarray, shape (N_r, p) or None
+        ``T' B0``.
+    S1_red, S2_red : ndarray, shape (q, N_r) or None
+        ``S1 T`` and ``S2 T``.
+    C_red : ndarray, shape (N_r, N_r) or None
+        ``T' C T`` where the model has a C.
+    T : ndarray, shape (N, N_r) or None
+        The basis (kept unless dropped to save memory).
+    retained : ndarray of int
+        Retained physical DOF of the full model.
+    labels : tuple of str
+        Labels of the retained DOF.
+    n_full : int
+        DOF of the full model.
+    info : dict
+        Settings and timings.
+    """
+
+    method: str
+    omega2: np.ndarray
+    Phi: np.ndarray
+    K_red: np.ndarray
+    M_red: np.ndarray
+    B_red: np.ndarray | None
+    S1_red: np.ndarray | None
+    S2_red: np.ndarray | None
+    C_red: np.ndarray | None
+    T: np.ndarray | None
+    retained: np.ndarray
+    labels: tuple[str, ...]
+    n_full: int
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_r(self) -> int:
+        """Reduced dimension N_r."""
+        return self.omega2.size
+
+    @property
+    def freq_hz(self) -> np.ndarray:
+        """Natural frequencies [Hz] (negative round-off eigenvalues give 0)."""
+        return np.sqrt(np.clip(self.omega2, 0, None)) / (2 * np.pi)
+
+    def modal_input(self) -> np.ndarray:
+        """``Phi*' T' B0`` (p columns), the modal input of Eq. (18)."""
+        if self.B_red is None:
+            raise ModelError("the model has no B0, so the reduced model has no input")
+        return self.Phi.T @ self.B_red
+
+    def modal_outputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(S1 T Phi*, S2 T Phi*)``, the output matrices of Eq. (18)."""
+        if self.S1_red is None:
+            raise ModelError("the model has no S1/S2, so the reduced model has no output")
+        return self.S1_red @ self.Phi, self.S2_red @ self.Phi
+
+    def state_space(self, xi: float | np.ndarray = 0.0):
+        """First-order form of Eq. (18), ``x = [zeta; zeta']``.
+
+        Parameters
+        ----------
+        xi : float or ndarray, shape (N_r,)
+            Modal damping ratio(s).
+
+        Returns
+        -------
+        A, B, C, D : ndarray
+            ``A = [[0, I], [-Omega*, -2 xi Omega*^(1/2)]]``, ``B = [0; Phi*'T'B0]``,
+            ``C = [S1 T Phi*, S2 T Phi*]``, ``D = 0``.
+        """
+        n = self.n_r
+        xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
+        w = np.sqrt(np.clip(self.omega2, 0, None))
+        A = np.zeros((2 * n, 2 * n))
+        A[:n, n:] = np.eye(n)
+        A[n:, :n] = -np.diag(self.omega2)
+        A[n:, n:] = -np.diag(2 * xi * w)
+        G = self.modal_input()
+        B = np.vstack([np.zeros_like(G), G])
+        C1, C2 = self.modal_outputs()
+        C = np.hstack([C1, C2])
+        D = np.zeros((C.shape[0], B.shape[1]))
+        return A, B, C, D
+
+    def to_control(self, xi: float | np.ndarray = 0.0):
+        """The state-space model of Eq. (18) as a python-control ``StateSpace``."""
+        import control
+
+        return control.ss(*self.state_space(xi))
+
+    def expand(self, eta: np.ndarray) -> np.ndarray:
+        """Physical displacements ``D = T eta``."""
+        if self.T is None:
+            raise ModelError("this reduced model was built without keeping T")
+        return self.T @ eta
+
+
+def project(
+    model: StructuralModel, basis: Basis, *, method: str, keep_T: bool = True
+) -> ReducedModel:
+    """Rayleigh-Ritz projection of the full model on ``T`` and the reduced eigenproblem.
+
+    Implements Eq. (14) ``K* = T'KT``, ``M* = T'MT`` with the full (lumped or
+    consistent) M, Eq. (15) by a dense symmetric solve, and the reduced control
+    matrices of Eq. (16).
+
+    Parameters
+    ----------
+    model : StructuralModel
+    basis : Basis
+    method : str
+        Name recorded in the result.
+    keep_T : bool
+        Keep ``T`` in the result (it is N x N_r dense).
+
+    Returns
+    -------
+    ReducedModel
+    """
+    T = basis.T
+    t0 = time.perf_counter()
+    K_red = _congruence(model.K, T)
+    M_red = _congruence(model.M, T)
+    C_red = None if model.C is None else _congruence(model.C, T)
+    B_red = None if model.B0 is None else np.asarray((model.B0.T @ T).T)
+    S1_red = None if model.S1 is None else np.asarray(model.S1 @ T)
+    S2_red = None if model.S2 is None else np.asarray(model.S2 @ T)
+    t1 = time.perf_counter()
+    try:
+        w, Phi = sla.eigh(K_red, M_red)
+    except np.linalg.LinAlgError:
+        raise SingularMatrixError(
+            "the reduced mass matrix T'MT is not positive definite: the basis is rank "
+            "deficient (repeated or dependent vectors)"
+        ) from None
+    Phi = fix_signs(Phi)
+    t2 = time.perf_counter()
+    info = dict(basis.info)
+    times = dict(info.get("times_s", {}))
+    times.update(project=t1 - t0, reduced_eig=t2 - t1)
+    info["times_s"] = times
+    labels = model.labels
+    return ReducedModel(
+        method=method,
+        omega2=w,
+        Phi=Phi,
+        K_red=K_red,
+        M_red=M_red,
+        B_red=B_red,
+        S1_red=S1_red,
+        S2_red=S2_red,
+        C_red=C_red,
+        T=T if keep_T else None,
+        retained=basis.retained,
+        labels=tuple(labels[i] for i in basis.retained),
+        n_full=model.n_dof,
+        info=info,
+    )
+
+
+def reduce(
+    model: StructuralModel,
+    method: str = "partitioned",
+    *,
+    partition: Partition | None = None,
+    n_modes: Sequence[int] | int | None = None,
+    retained: np.ndarray | None = None,
+    solver: str = "auto",
+    free_free: Literal["auto", "error"] = "auto",
+    executor: Executor | None = None,
+    keep_T: bool = True,
+    **options,
+) -> ReducedModel:
+    """Reduce a structural control model. One entry point for every method.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    method : str
+        ``"partitioned"`` (the paper's method) or a rival from `partcb.rivals`.
+    partition : Partition
+        Subdomains (partitioned and Craig-Bampton methods).
+    n_modes : int or sequence of int
+        Modes kept: per subdomain (sequence) or in total (int, for rivals).
+    retained : ndarray of int, optional
+        Retained DOF (default: DOF of B0, S1, S2).
+    solver : str
+        Factorization back end.
+    free_free : {"auto", "error"}
+        Handling of a singular ``K_oo`` (see `partitioned_basis`).
+    executor : Executor, optional
+        Parallel runner of per-subdomain work.
+    keep_T : bool
+        Keep ``T`` in the result.
+    **options
+        Method-specific options.
+
+    Returns
+    -------
+    ReducedModel
+    """
+    if method == "partitioned":
+        if partition is None:
+            raise ModelError("the partitioned method needs a partition")
+        if n_modes is None or isinstance(n_modes, (int, np.integer)):
+            raise ModelError("give the partitioned method one mode count per subdomain")
+        if options:
+            raise TypeError(f"unexpected options for 'partitioned': {sorted(options)}")
+        basis = partitioned_basis(
+            model,
+            partition,
+            n_modes,
+            retained=retained,
+            solver=solver,
+            free_free=free_free,
+            executor=executor,
+        )
+    else:
+        from . import rivals
+
+        if method not in rivals.BASES:
+            known = ", ".join(["partitioned", *sorted(rivals.BASES)])
+            raise ModelError(f"unknown reduction method {method!r}; known: {known}")
+        basis = rivals.BASES[method](
+            model,
+            partition=partition,
+            n_modes=n_modes,
+            retained=retained,
+            solver=solver,
+            executor=executor,
+            **options,
+        )
+    return project(model, basis, method=method, keep_T=keep_T)
