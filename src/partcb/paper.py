@@ -1,0 +1,295 @@
+"""The paper's four experiments on its 84-DOF space truss, and their report.
+
+`run_experiments` computes every number of METHOD.md items 1-4; `run_paper` also
+writes ``results.json``, ``summary.md`` and the figures. Each paper claim is set
+beside our number with a verdict; claims that do not hold on the reconstructed
+truss are reported, not hidden.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .partition import Partition
+from .reduction import reduce
+from .response import (
+    cumulative_error,
+    direct_superposition,
+    full_modes,
+    mac,
+    max_error,
+    modal_response,
+    rom_modal_system,
+)
+from .truss import paper_truss
+
+__all__ = ["run_experiments", "run_paper", "claims_table"]
+
+#: The paper's SRM34 split: n_1q = 10, n_2q = 20 (n_2s = 4 actuator DOF).
+SRM34_MODES = (10, 20)
+TF_RESPONSE = 0.01  # s, Fig. 4 and Fig. 6
+TF_BALANCE = 0.1  # s, Fig. 5
+
+
+def _time_grid(tf: float, omega2_max: float, per_period: int = 200) -> np.ndarray:
+    # fine enough that the trapezoidal eps is exact to many digits for every mode
+    w = np.sqrt(max(omega2_max, 1.0))
+    n = max(2001, int(per_period * tf * w / (2 * np.pi)) + 1)
+    return np.linspace(0.0, tf, n)
+
+
+def run_experiments(bay: float = 1.0, width: float = 1.0) -> dict:
+    """Run experiments 1-4 of the paper (METHOD.md) and return all numbers.
+
+    Parameters
+    ----------
+    bay, width : float
+        Truss geometry [m] (see `partcb.truss.paper_truss`).
+
+    Returns
+    -------
+    dict
+        ``eigenvalues``, ``response``, ``balance``, ``extreme``, ``truss`` sections
+        (JSON-serialisable), plus private arrays under ``_curves`` for plotting.
+    """
+    pt = paper_truss(bay=bay, width=width)
+    model = pt.model
+    part = Partition.from_sets(pt.subdomains, model.n_dof)
+    w_full, Phi_full = full_modes(model)
+    ds = direct_superposition(model, w_full, Phi_full)
+
+    def srm(n1q: int, n2q: int):
+        rom = reduce(model, partition=part, n_modes=[n1q, n2q])
+        return rom, rom_modal_system(rom)
+
+    def u_a(sys, t):
+        return modal_response(sys, t)[:, 0]
+
+    # 1. eigenvalues (Fig. 3)
+    rom34, srm34 = srm(*SRM34_MODES)
+    w_red = rom34.omega2
+    n_lo = 10
+    Phi_red_full = rom34.T @ rom34.Phi
+    mac_lo = np.diag(mac(Phi_full[:, :n_lo], Phi_red_full[:, :n_lo], model.M))
+    eig = {
+        "full": w_full.tolist(),
+        "reduced": w_red.tolist(),
+        "full_first34_max": float(w_full[33]),
+        "reduced_in_0_1000": int(np.sum(w_red < 1000)),
+        "reduced_in_1000_2000": int(np.sum((w_red >= 1000) & (w_red < 2000))),
+        "reduced_above_2000": int(np.sum(w_red >= 2000)),
+        "reduced_max": float(w_red.max()),
+        "relerr_lowest10": ((w_red[:n_lo] - w_full[:n_lo]) / w_full[:n_lo]).tolist(),
+        "mac_lowest10": mac_lo.tolist(),
+        "upper_bounds": bool(np.all(w_red >= w_full[: w_red.size] * (1 - 1e-12))),
+    }
+
+    # 2. response u_a over 0-0.01 s (Fig. 4)
+    t = _time_grid(TF_RESPONSE, w_full.max())
+    ref = u_a(ds, t)
+    y_ds34, y_srm34 = u_a(ds.truncate(34), t), u_a(srm34, t)
+    eps_srm = cumulative_error(t, y_srm34, ref)
+    eps_ds_n = [cumulative_error(t, u_a(ds.truncate(n), t), ref) for n in range(1, 85)]
+    match = next((n for n, e in enumerate(eps_ds_n, 1) if e <= eps_srm), None)
+    resp = {
+        "t_final": TF_RESPONSE,
+        "eps_ds34": eps_ds_n[33],
+        "eps_srm34": eps_srm,
+        "maxerr_ds34": max_error(y_ds34, ref),
+        "maxerr_srm34": max_error(y_srm34, ref),
+        "u_ref_end": float(ref[-1]),
+        "u_ds34_end": float(y_ds34[-1]),
+        "u_srm34_end": float(y_srm34[-1]),
+        "u_ref_max": float(np.abs(ref).max()),
+        "ds_modes_to_match_srm34": match,
+        "eps_ds_n": eps_ds_n,
+    }
+
+    # 3. balance index (Fig. 5), T_f = 0.1 s, n_1q + n_2q = 30
+    t2 = _time_grid(TF_BALANCE, w_full.max())
+    ref2 = u_a(ds, t2)
+    eps_ds34_2 = cumulative_error(t2, u_a(ds.truncate(34), t2), ref2)
+    balance = []
+    for n2q in range(0, 31):
+        _, sys = srm(30 - n2q, n2q)
+        balance.append({
+            "n1q": 30 - n2q, "n2q": n2q, "r": (n2q + 4) / 34,
+            "eps_srm": cumulative_error(t2, u_a(sys, t2), ref2), "eps_ds34": eps_ds34_2,
+        })
+
+    # 4. extreme case (Fig. 6): n_1q = n_2q = 0, N_r = n_2s = 4
+    _, srm4 = srm(0, 0)
+    y_srm4, y_ds4 = u_a(srm4, t), u_a(ds.truncate(4), t)
+    extreme = {
+        "t_final": TF_RESPONSE,
+        "u_ref_end": float(ref[-1]),
+        "u_srm4_end": float(y_srm4[-1]),
+        "u_ds4_end": float(y_ds4[-1]),
+        "eps_srm4": cumulative_error(t, y_srm4, ref),
+        "eps_ds4": cumulative_error(t, y_ds4, ref),
+        "maxerr_srm4": max_error(y_srm4, ref),
+        "maxerr_ds4": max_error(y_ds4, ref),
+    }
+    truss = {
+        "n_dof": model.n_dof,
+        "n_nodes": int(pt.members.max()) + 1,
+        "n_members": int(len(pt.members)),
+        "subdomain_sizes": part.sizes.tolist(),
+        "actuator_dofs": [model.labels[i] for i in pt.actuator_dofs],
+        "node_a_dof": model.labels[pt.node_a_dof],
+        "bay_m": bay,
+        "width_m": width,
+        "total_mass_kg": float(model.M.diagonal().sum() / 3),
+    }
+    curves = {
+        "t": t, "ref": ref, "ds34": y_ds34, "srm34": y_srm34, "srm4": y_srm4, "ds4": y_ds4,
+    }
+    return {"truss": truss, "eigenvalues": eig, "response": resp, "balance": balance,
+            "extreme": extreme, "_curves": curves}
+
+
+def claims_table(res: dict) -> list[dict]:
+    """Each claim of the paper beside our number, with a verdict ("holds" / "does not hold")."""
+    eig, resp, bal, ext = res["eigenvalues"], res["response"], res["balance"], res["extreme"]
+    eps_srm = np.array([b["eps_srm"] for b in bal])
+    eps_ds = bal[0]["eps_ds34"]
+    below = eps_srm < eps_ds
+    r = np.array([b["r"] for b in bal])
+    rel_srm4 = ext["maxerr_srm4"] / resp["u_ref_max"]
+    rel_ds4 = ext["maxerr_ds4"] / resp["u_ref_max"]
+    rows = [
+        ("Fig. 3", "the first 34 CM eigenvalues lie in 0-1000",
+         f"34th CM eigenvalue = {eig['full_first34_max']:.1f}", eig["full_first34_max"] < 1000),
+        ("Fig. 3", "RM34: 29 eigenvalues in 0-1000",
+         f"{eig['reduced_in_0_1000']} in 0-1000", eig["reduced_in_0_1000"] == 29),
+        ("Fig. 3", "RM34: 5 eigenvalues in 1000-2000, none above 2000",
+         f"{eig['reduced_in_1000_2000']} in 1000-2000, {eig['reduced_above_2000']} above "
+         f"(max {eig['reduced_max']:.0f})",
+         eig["reduced_in_1000_2000"] == 5 and eig["reduced_above_2000"] == 0),
+        ("Fig. 3", "lower RM eigenpairs agree with the CM",
+         f"lowest 10: max rel. error {max(eig['relerr_lowest10']):.1e}, "
+         f"min MAC {min(eig['mac_lowest10']):.4f}",
+         max(eig["relerr_lowest10"]) < 1e-2 and min(eig["mac_lowest10"]) > 0.99),
+        ("Fig. 4", "SRM34 is much more accurate than DS34 (0-0.01 s)",
+         f"eps SRM34 = {resp['eps_srm34']:.2e}, DS34 = {resp['eps_ds34']:.2e} m s "
+         f"(x{resp['eps_ds34'] / resp['eps_srm34']:.0f})",
+         resp["eps_srm34"] < 0.1 * resp["eps_ds34"]),
+        ("Fig. 4", "direct superposition needs at least 74 modes to match SRM34",
+         f"{resp['ds_modes_to_match_srm34']} modes",
+         (resp["ds_modes_to_match_srm34"] or 85) >= 74),
+        ("Fig. 5", "eps(SRM) < eps(DS34) for every r from 4/34 to 34/34 (T_f = 0.1 s)",
+         f"below for {int(below.sum())} of {below.size} r values"
+         + ("" if below.all() else f"; above for r <= {r[~below].max():.2f} "
+            f"(eps SRM at r=4/34: {eps_srm[0]:.2e} vs DS34 {eps_ds:.2e})"),
+         bool(below.all())),
+        ("Fig. 5", "larger r gives lower SRM error",
+         f"eps SRM {eps_srm[0]:.2e} at r=4/34 -> {eps_srm[-1]:.2e} at r=1 "
+         f"(non-increasing in {int(np.sum(np.diff(eps_srm) <= 1e-12 * eps_srm[0]))}"
+         f"/{eps_srm.size - 1} steps)",
+         eps_srm[-1] < eps_srm[0] and np.corrcoef(r, np.log(eps_srm))[0, 1] < -0.8),
+        ("Fig. 6", "N_r = 4: SRM4 compares well with the exact response",
+         f"max error {100 * rel_srm4:.1f}% of max abs(u_a); u_a(10 ms) = "
+         f"{1e3 * ext['u_srm4_end']:.3f} vs exact {1e3 * ext['u_ref_end']:.3f} mm",
+         rel_srm4 < 0.05),
+        ("Fig. 6", "N_r = 4: direct superposition DS4 is incorrect",
+         f"max error {100 * rel_ds4:.0f}% of max abs(u_a); u_a(10 ms) = "
+         f"{1e3 * ext['u_ds4_end']:.3f} mm", rel_ds4 > 0.2),
+    ]
+    return [
+        {"figure": f, "claim": c, "ours": o, "verdict": "holds" if ok else "does not hold"}
+        for f, c, o, ok in rows
+    ]
+
+
+def _markdown_table(rows: list[dict], keys: list[str], headers: list[str]) -> str:
+    lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
+    lines += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _figures(res: dict, out: Path) -> list[str]:
+    from . import plots
+
+    c, eig = res["_curves"], res["eigenvalues"]
+    ax = plots.frequency_diagram({
+        "CM, first 34": np.array(eig["full"][:34]),
+        "RM (partitioned), Nr = 34": np.array(eig["reduced"]),
+    }, ylim=(0, 1.05 * max(eig["reduced"])))
+    plots.save(ax, out / "fig3_eigenvalues.png")
+    ax, _ = plots.response_figure(c["t"], {"DS84 (exact)": c["ref"], "DS34": c["ds34"],
+                                           "SRM34": c["srm34"]},
+                                  title="Tip displacement under four 1000 N step forces")
+    plots.save(ax, out / "fig4_response.png")
+    bal = res["balance"]
+    ax = plots.balance_plot(
+        np.array([b["r"] for b in bal]),
+        {"SRM ($N_r$ = 34)": np.array([b["eps_srm"] for b in bal]),
+         "DS34": np.array([b["eps_ds34"] for b in bal])},
+        title=r"Cumulative error of $u_a$, $T_f$ = 0.1 s",
+    )
+    plots.save(ax, out / "fig5_balance.png")
+    ax, _ = plots.response_figure(c["t"], {"DS84 (exact)": c["ref"], "SRM4": c["srm4"],
+                                           "DS4": c["ds4"]},
+                                  title=r"Extreme case $N_r$ = 4 ($n_{1q} = n_{2q} = 0$)")
+    plots.save(ax, out / "fig6_extreme.png")
+    return ["fig3_eigenvalues.png", "fig4_response.png", "fig5_balance.png",
+            "fig6_extreme.png"]
+
+
+def run_paper(out: str | Path = "partcb-paper", *, bay: float = 1.0, width: float = 1.0,
+              plots: bool = True, rivals: bool = True) -> dict:
+    """Run the paper's experiments and write results.json, summary.md and the figures.
+
+    Parameters
+    ----------
+    out : path
+        Output folder (created).
+    bay, width : float
+        Truss geometry [m].
+    plots : bool
+        Write the four PNG figures.
+    rivals : bool
+        Add the rival reductions (`partcb.compare`) to the summary.
+
+    Returns
+    -------
+    dict
+        The results (as in results.json) plus ``summary_table`` (markdown).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    res = run_experiments(bay=bay, width=width)
+    claims = claims_table(res)
+    res["claims"] = claims
+    table = _markdown_table(claims, ["figure", "claim", "ours", "verdict"],
+                            ["figure", "paper's claim", "partcb (reconstructed truss)", "verdict"])
+    tr = res["truss"]
+    md = [
+        "# partcb paper: Liu & Onoda's experiments on the reconstructed truss",
+        "",
+        f"Truss: {tr['n_nodes']} nodes, {tr['n_members']} members, {tr['n_dof']} DOF, "
+        f"subdomains {tr['subdomain_sizes']}, bay {tr['bay_m']} m, width {tr['width_m']} m; "
+        f"actuators at {', '.join(tr['actuator_dofs'])}; u_a = {tr['node_a_dof']}.",
+        "",
+        table,
+    ]
+    if rivals:
+        try:
+            from .compare import compare_paper
+        except ImportError:  # rival methods not installed in this build
+            compare_paper = None
+        if compare_paper is not None:
+            rv = compare_paper(sizes=(4, 10, 34), out=None, plots=False)
+            res["rivals"] = rv["runs"]
+            md += ["", "## Rival reductions at equal size", "", rv["table"]]
+    figs = _figures(res, out) if plots else []
+    res["figures"] = figs
+    curves = res.pop("_curves")
+    (out / "results.json").write_text(json.dumps(res, indent=1, default=float))
+    (out / "summary.md").write_text("\n".join(md) + "\n")
+    res["_curves"] = curves
+    res["summary_table"] = table
+    return res

@@ -1,0 +1,73 @@
+"""The paper's experiments: the claims that hold on the reconstructed truss, and the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from partcb.cli import main
+from partcb.paper import claims_table, run_experiments
+
+
+@pytest.fixture(scope="module")
+def res():
+    return run_experiments()
+
+
+def test_eigenvalue_claims(res):
+    eig = res["eigenvalues"]
+    assert len(eig["full"]) == 84 and len(eig["reduced"]) == 34
+    assert np.all(np.diff(eig["full"]) >= 0)
+    assert eig["full_first34_max"] < 1000  # Fig. 3: first 34 CM eigenvalues in 0-1000
+    assert eig["reduced_in_0_1000"] == 29  # Fig. 3: 29 RM eigenvalues below 1000
+    assert eig["upper_bounds"]
+    assert max(eig["relerr_lowest10"]) < 1e-2 and min(eig["mac_lowest10"]) > 0.99
+
+
+def test_response_claims(res):
+    r = res["response"]
+    # Fig. 4: SRM34 much more accurate than DS34, and DS needs >= 74 modes to match it
+    assert r["eps_srm34"] < 0.1 * r["eps_ds34"]
+    assert r["maxerr_srm34"] < 0.1 * r["maxerr_ds34"]
+    assert r["ds_modes_to_match_srm34"] >= 74
+    # DS84 is the complete model: its error against itself is 0
+    assert r["eps_ds_n"][83] == 0.0
+
+
+def test_balance_trend_and_extreme(res):
+    bal = res["balance"]
+    assert [b["n1q"] + b["n2q"] for b in bal] == [30] * 31
+    eps = np.array([b["eps_srm"] for b in bal])
+    assert eps[-1] < 0.1 * eps[0]  # larger r -> lower SRM error
+    assert eps[-1] < bal[0]["eps_ds34"]  # at r = 1 SRM beats DS34
+    ext = res["extreme"]
+    umax = res["response"]["u_ref_max"]
+    assert ext["maxerr_srm4"] < 0.05 * umax  # Fig. 6: SRM4 close to exact
+    assert ext["maxerr_ds4"] > 0.2 * umax  # ... DS4 is not
+
+
+def test_claims_table_reports_failures_honestly(res):
+    rows = claims_table(res)
+    verdict = {r["claim"]: r["verdict"] for r in rows}
+    assert set(verdict.values()) <= {"holds", "does not hold"}
+    # on the reconstructed truss these two do not reproduce (README says so, with numbers)
+    assert verdict["eps(SRM) < eps(DS34) for every r from 4/34 to 34/34 (T_f = 0.1 s)"] == (
+        "does not hold")
+    assert verdict["RM34: 5 eigenvalues in 1000-2000, none above 2000"] == "does not hold"
+
+
+def test_paper_command_end_to_end(tmp_path, capsys):
+    out = tmp_path / "paper"
+    assert main(["paper", "--out", str(out), "--no-rivals"]) == 0
+    printed = capsys.readouterr().out
+    assert "SRM34 is much more accurate than DS34" in printed
+    data = json.loads((out / "results.json").read_text())
+    for key in ("eps_ds34", "eps_srm34", "maxerr_ds34", "maxerr_srm34", "u_ref_end",
+                "ds_modes_to_match_srm34"):
+        assert key in data["response"]
+    assert len(data["eigenvalues"]["full"]) == 84 and len(data["eigenvalues"]["reduced"]) == 34
+    assert {"n1q", "n2q", "r", "eps_srm", "eps_ds34"} <= set(data["balance"][0])
+    assert {"u_ref_end", "u_srm4_end", "u_ds4_end"} <= set(data["extreme"])
+    for f in ("fig3_eigenvalues.png", "fig4_response.png", "fig5_balance.png",
+              "fig6_extreme.png", "summary.md"):
+        assert (out / f).stat().st_size > 1000
