@@ -35,6 +35,10 @@ def _paper(p: argparse.ArgumentParser):
     p.add_argument("--out", default="partcb-paper", help="output folder (default: %(default)s)")
     p.add_argument("--bay", type=float, default=1.0, help="bay length [m] (default: 1)")
     p.add_argument("--width", type=float, default=1.0, help="section width [m] (default: 1)")
+    p.add_argument("--diagonals", choices=["alternate", "same"], default="alternate",
+                   help="face-diagonal pattern (default: %(default)s)")
+    p.add_argument("--force-dir", choices=["UX", "UY", "UZ"], default="UX",
+                   help="direction of the four tip forces (default: %(default)s)")
     p.add_argument(
         "--no-plots", action="store_true", help="skip the PNG figures (faster, no matplotlib)"
     )
@@ -45,12 +49,401 @@ def _paper(p: argparse.ArgumentParser):
     def run(args: argparse.Namespace) -> int:
         from .paper import run_paper
 
+        geometry = {"bay": args.bay, "width": args.width, "diagonals": args.diagonals,
+                    "force_dir": args.force_dir}
+        defaults = {"bay": 1.0, "width": 1.0, "diagonals": "alternate", "force_dir": "UX"}
         res = run_paper(
-            args.out, bay=args.bay, width=args.width, plots=not args.no_plots,
-            rivals=not args.no_rivals,
+            args.out, plots=not args.no_plots, rivals=not args.no_rivals,
+            **{k: v for k, v in geometry.items() if v != defaults[k]},
         )
         print(res["summary_table"])
         print(f"\nwrote {args.out}/ (results.json, summary.md" + (", fig3-6 PNGs)" if not args.no_plots else ")"))
+        return 0
+
+    return run
+
+
+# -------------------------------------------------------------------------- reduce
+def _model_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("model (a model file, or single-matrix files)")
+    g.add_argument("--model", metavar="FILE", help="model file (.npz, .mat, .op4, .full)")
+    g.add_argument("--stiffness", "-K", metavar="FILE", help="stiffness matrix K (e.g. K.mtx)")
+    g.add_argument("--mass", "-M", metavar="FILE", help="mass matrix M (e.g. M.mtx)")
+    g.add_argument("--damping", metavar="FILE", help="viscous damping matrix C (optional)")
+    g.add_argument("--inputs", metavar="FILE", help="input matrix B0, N x p (optional)")
+    g.add_argument("--sensors", metavar="FILE", help="displacement sensor matrix S1, q x N")
+
+
+def _load_cli_model(args: argparse.Namespace):
+    from .io import load_model
+    from .model import ModelError
+
+    if args.model is None and (args.stiffness is None or args.mass is None):
+        raise ModelError("give --model FILE, or both --stiffness K.mtx and --mass M.mtx")
+    return load_model(
+        args.model,
+        stiffness=args.stiffness,
+        mass=args.mass,
+        damping=args.damping,
+        inputs=args.inputs,
+        sensors=args.sensors,
+    )
+
+
+def _progress(args: argparse.Namespace):
+    """A tqdm wrapper on stderr (off with --quiet or when stderr is not a terminal)."""
+    if getattr(args, "quiet", False):
+        return None
+    import functools
+
+    from tqdm import tqdm
+
+    return functools.partial(tqdm, file=sys.stderr, disable=None, leave=False)
+
+
+def _say(args: argparse.Namespace, text: str) -> None:
+    if not getattr(args, "quiet", False):
+        print(text)
+
+
+def _parse_modes(text: str) -> int | list[int]:
+    from .model import ModelError
+
+    try:
+        if "," in text:
+            return [int(v) for v in text.split(",") if v.strip()]
+        return int(text)
+    except ValueError:
+        raise ModelError(
+            f"--modes takes a total (40) or one count per subdomain (10,20,...), got {text!r}"
+        ) from None
+
+
+def _parse_xi(text: str, n_r: int):
+    """``--xi 0.02`` for every mode, or ``0.01,0.02,...``: the lowest modes, the last repeated."""
+    import numpy as np
+
+    from .model import ModelError
+
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ModelError(
+            f"--xi takes damping ratios such as 0.02 or 0.01,0.02; got {text!r}"
+        ) from None
+    if not vals or any(not (0 <= v < 1) for v in vals):
+        raise ModelError(f"--xi: damping ratios must lie in [0, 1), got {text!r}")
+    if len(vals) == 1:
+        return vals[0]
+    xi = np.full(n_r, vals[-1])
+    xi[: min(len(vals), n_r)] = vals[:n_r]
+    return xi
+
+
+def _check_out_path(path: str) -> None:
+    import os
+
+    from .model import ModelError
+
+    if not path.lower().endswith((".npz", ".mat")):
+        raise ModelError(f"--out {path}: the ROM file must end in .npz or .mat")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ModelError(f"--out {path}: no such folder {folder}")
+
+
+class _serial:
+    """Stand-in for `partcb.parallel.make_executor` while that module is absent."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        if args.jobs != 1 or args.dask:
+            print("partcb: partcb.parallel is not available; running serially", file=sys.stderr)
+
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+
+def _executor(args: argparse.Namespace):
+    try:
+        from .parallel import make_executor
+    except ImportError:
+        return _serial(args)
+    return make_executor(jobs=args.jobs, dask=args.dask)
+
+
+def _freqs(freq_hz, n: int = 8) -> str:
+    return ", ".join(f"{f:.4g}" for f in freq_hz[:n]) + (" ..." if len(freq_hz) > n else "")
+
+
+@command("reduce", "reduce a structural model (K, M files) to a control-ready ROM")
+def _reduce(p: argparse.ArgumentParser):
+    p.epilog = (
+        "Without --inputs the retained DOF act as unit force inputs (B0 = columns of the "
+        "identity at the retained DOF) and, without --sensors, as displacement outputs "
+        "(S1 = B0'), so the state-space is never empty."
+    )
+    _model_options(p)
+    g = p.add_argument_group("reduction")
+    g.add_argument(
+        "--retain",
+        metavar="DOFS",
+        default="",
+        help="retained DOF by index or node:direction label, e.g. 12,40,1203:UY (added to "
+        "the DOF of B0/S1)",
+    )
+    part = g.add_mutually_exclusive_group()
+    part.add_argument(
+        "--subdomains", type=int, default=1, metavar="N", help="METIS subdomains (default 1)"
+    )
+    part.add_argument("--partition", metavar="FILE", help="partition file (node/DOF -> subdomain)")
+    g.add_argument("--seed", type=int, default=0, help="METIS seed (default 0)")
+    budget = g.add_mutually_exclusive_group(required=True)
+    budget.add_argument(
+        "--modes",
+        metavar="N|N1,N2,..",
+        help="fixed-interface modes: a total spread over the subdomains by frequency "
+        "(lowest first), or one count per subdomain",
+    )
+    budget.add_argument(
+        "--fmax-hz",
+        type=float,
+        metavar="F",
+        help="keep every fixed-interface mode below FACTOR x F Hz",
+    )
+    g.add_argument(
+        "--fmax-factor", type=float, default=None, metavar="FACTOR", help="(default 1.5)"
+    )
+    g.add_argument("--max-modes", type=int, metavar="N", help="cap on the total with --fmax-hz")
+    g.add_argument(
+        "--free-free",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="handle a singular K_oo (free-free structure) by a mass-shifted factorization "
+        "(default); --no-free-free makes it an error",
+    )
+    g.add_argument(
+        "--solver",
+        choices=["auto", "splu", "pardiso", "cholmod"],
+        default="auto",
+        help="sparse factorization back end (default auto)",
+    )
+    g.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel workers")
+    g.add_argument("--dask", metavar="ADDR", help="Dask scheduler address")
+    o = p.add_argument_group("output")
+    o.add_argument("--out", required=True, metavar="FILE", help="ROM file, .npz or .mat")
+    o.add_argument(
+        "--xi",
+        default="0",
+        metavar="XI",
+        help="modal damping ratio(s) of the state-space "
+        "A (0.02, or 0.01,0.02,... for the lowest modes, the last repeated)",
+    )
+    o.add_argument("--save-T", action="store_true", help="store the basis T (N x N_r, dense)")
+    o.add_argument("--check", action="store_true", help="also write the evidence report")
+    o.add_argument(
+        "--check-out",
+        metavar="DIR",
+        help="folder of the report (default: OUT without extension + '-check')",
+    )
+    o.add_argument("--quiet", "-q", action="store_true", help="no report, no progress bars")
+
+    def run(args: argparse.Namespace) -> int:
+        import os
+        import time
+
+        import numpy as np
+
+        from .budget import (
+            DEFAULT_FMAX_FACTOR,
+            budget_band,
+            budget_explicit,
+            budget_total,
+            format_budget,
+        )
+        from .check import check_rom, default_io, write_check
+        from .io import save_rom
+        from .model import ModelError, retained_dofs
+        from .partition import (
+            format_partition_report,
+            metis_partition,
+            partition_report,
+            read_partition_file,
+        )
+        from .reduction import partitioned_basis, project
+
+        _check_out_path(args.out)
+        if args.max_modes is not None and args.fmax_hz is None:
+            raise ModelError("--max-modes goes with --fmax-hz")
+        if args.fmax_factor is not None and args.fmax_hz is None:
+            raise ModelError("--fmax-factor goes with --fmax-hz")
+        times: dict[str, float] = {}
+        tic = time.perf_counter()
+        model = _load_cli_model(args)
+        times["load"] = time.perf_counter() - tic
+        given_io = (model.B0 is not None, model.S1 is not None)
+        retained = retained_dofs(model, args.retain)
+        if retained.size == 0:
+            raise ModelError("nothing to retain: give --retain DOFS or --inputs B0")
+        model = default_io(model, retained)
+        _say(
+            args,
+            f"model {model.name}: {model.n_dof} DOF, {model.n_inputs} inputs"
+            + ("" if given_io[0] else " (unit forces at the retained DOF)")
+            + f", {model.n_outputs} outputs"
+            + ("" if given_io[1] else " (displacements of the retained DOF)"),
+        )
+        labels = model.labels
+        _say(
+            args,
+            f"retained: {retained.size} DOF ({', '.join(labels[i] for i in retained[:12])}"
+            + (" ...)" if retained.size > 12 else ")"),
+        )
+
+        t0 = time.perf_counter()
+        if args.partition:
+            partition = read_partition_file(args.partition, model)
+        else:
+            partition = metis_partition(model, args.subdomains, seed=args.seed)
+        times["partition"] = time.perf_counter() - t0
+        prep = partition_report(partition, model)
+        _say(args, format_partition_report(prep))
+
+        progress = _progress(args)
+        with _executor(args) as executor:
+            t0 = time.perf_counter()
+            kw = {"solver": args.solver, "executor": executor, "progress": progress}
+            if args.fmax_hz is not None:
+                factor = DEFAULT_FMAX_FACTOR if args.fmax_factor is None else args.fmax_factor
+                budget = budget_band(
+                    model,
+                    partition,
+                    retained,
+                    args.fmax_hz,
+                    factor=factor,
+                    max_modes=args.max_modes,
+                    **kw,
+                )
+            else:
+                modes = _parse_modes(args.modes)
+                if isinstance(modes, list):
+                    budget = budget_explicit(model, partition, retained, modes)
+                else:
+                    budget = budget_total(model, partition, retained, modes, **kw)
+            times["budget"] = time.perf_counter() - t0
+            _say(args, format_budget(budget))
+            t0 = time.perf_counter()
+            basis = partitioned_basis(
+                model,
+                partition,
+                budget.n_modes,
+                retained=retained,
+                solver=args.solver,
+                free_free="auto" if args.free_free else "error",
+                executor=executor,
+                subdomain_modes=budget.modes,
+            )
+            times["basis"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        rom = project(model, basis, method="partitioned", keep_T=True)
+        times["project"] = time.perf_counter() - t0
+        xi = _parse_xi(args.xi, rom.n_r)
+        info = basis.info
+        settings = {
+            "command": "reduce",
+            "files": {
+                k: getattr(args, k)
+                for k in ("model", "stiffness", "mass", "damping", "inputs", "sensors")
+                if getattr(args, k)
+            },
+            "retained": retained.tolist(),
+            "default_inputs": not given_io[0],
+            "default_outputs": not given_io[1],
+            "partition": prep,
+            "budget": budget.to_dict(),
+            "xi": np.asarray(xi).tolist(),
+            "solver": info.get("solver"),
+            "free_free": "auto" if args.free_free else "error",
+            "n_rigid_null": info.get("n_rigid_null", 0),
+            "n_dropped_rigid": info.get("n_dropped_rigid", 0),
+            "shift": info.get("shift", 0.0),
+        }
+        t0 = time.perf_counter()
+        save_rom(rom, args.out, xi=xi, include_T=args.save_T, settings=settings)
+        times["save"] = time.perf_counter() - t0
+        settings["times_s"] = times
+        if info.get("n_rigid_null"):
+            _say(
+                args,
+                f"free-free: K_oo is singular; mass-shifted factorization (alpha = "
+                f"{-info['shift']:.3g}), {info['n_rigid_null']} rigid-body vectors added to T",
+            )
+        n_rig = int(np.sum(np.abs(rom.omega2) <= 1e-8 * np.abs(rom.omega2).max()))
+        _say(
+            args,
+            f"ROM: N_r = {rom.n_r} ({budget.total - info.get('n_dropped_rigid', 0)} modes + "
+            f"{retained.size} retained"
+            + (f" + {info['n_rigid_null']} rigid" if info.get("n_rigid_null") else "")
+            + f"), {n_rig} rigid-body modes",
+        )
+        _say(args, f"lowest reduced frequencies [Hz]: {_freqs(rom.freq_hz)}")
+        _say(args, "timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in times.items()))
+        _say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
+        if args.check:
+            out_dir = args.check_out or os.path.splitext(args.out)[0] + "-check"
+            rep = check_rom(model, rom, solver=args.solver, progress=progress)
+            write_check(rep, out_dir)
+            _say(args, "\n" + rep.to_markdown())
+            _say(args, f"wrote {out_dir}/ (check.md, check.json, frf.png, mac.png)")
+        return 0
+
+    return run
+
+
+# --------------------------------------------------------------------------- check
+@command("check", "evidence report of an existing ROM against its full model")
+def _check(p: argparse.ArgumentParser):
+    p.add_argument("--rom", required=True, metavar="FILE", help="ROM file written by reduce")
+    _model_options(p)
+    p.add_argument("--k", type=int, default=10, help="modes to compare (default 10)")
+    p.add_argument("--n-freq", type=int, default=200, help="FRF samples (default 200)")
+    p.add_argument("--band-hz", metavar="LO,HI", help="FRF band [Hz] (default 0-1.5 f_k)")
+    p.add_argument("--no-full", action="store_true", help="skip the full eigen-solve")
+    p.add_argument("--solver", choices=["auto", "splu", "pardiso", "cholmod"], default="auto")
+    p.add_argument("--out", metavar="DIR", help="write check.md/json and PNG plots here")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+
+    def run(args: argparse.Namespace) -> int:
+        from .check import check_rom, write_check
+        from .io import load_rom
+        from .model import ModelError
+
+        band = None
+        if args.band_hz:
+            try:
+                lo, hi = (float(v) for v in args.band_hz.split(","))
+            except ValueError:
+                raise ModelError(f"--band-hz takes LO,HI in Hz, got {args.band_hz!r}") from None
+            band = (lo, hi)
+        rom = load_rom(args.rom)
+        model = _load_cli_model(args)
+        rep = check_rom(
+            model,
+            rom,
+            k=args.k,
+            n_freq=args.n_freq,
+            band_hz=band,
+            full=not args.no_full,
+            solver=args.solver,
+            progress=_progress(args),
+        )
+        print(rep.to_markdown())
+        if args.out:
+            files = write_check(rep, args.out, plots=not args.no_plots)
+            print(f"wrote {', '.join(str(f) for f in files)}")
         return 0
 
     return run

@@ -41,13 +41,14 @@ def _time_grid(tf: float, omega2_max: float, per_period: int = 200) -> np.ndarra
     return np.linspace(0.0, tf, n)
 
 
-def run_experiments(bay: float = 1.0, width: float = 1.0) -> dict:
+def run_experiments(**truss_options) -> dict:
     """Run experiments 1-4 of the paper (METHOD.md) and return all numbers.
 
     Parameters
     ----------
-    bay, width : float
-        Truss geometry [m] (see `partcb.truss.paper_truss`).
+    **truss_options
+        Geometry options of `partcb.truss.paper_truss` (``bay``, ``width``,
+        ``diagonals``, ``force_dir``, ``node_a``); its defaults otherwise.
 
     Returns
     -------
@@ -55,7 +56,7 @@ def run_experiments(bay: float = 1.0, width: float = 1.0) -> dict:
         ``eigenvalues``, ``response``, ``balance``, ``extreme``, ``truss`` sections
         (JSON-serialisable), plus private arrays under ``_curves`` for plotting.
     """
-    pt = paper_truss(bay=bay, width=width)
+    pt = paper_truss(**truss_options)
     model = pt.model
     part = Partition.from_sets(pt.subdomains, model.n_dof)
     w_full, Phi_full = full_modes(model)
@@ -140,8 +141,7 @@ def run_experiments(bay: float = 1.0, width: float = 1.0) -> dict:
         "subdomain_sizes": part.sizes.tolist(),
         "actuator_dofs": [model.labels[i] for i in pt.actuator_dofs],
         "node_a_dof": model.labels[pt.node_a_dof],
-        "bay_m": bay,
-        "width_m": width,
+        "options": truss_options,
         "total_mass_kg": float(model.M.diagonal().sum() / 3),
     }
     curves = {
@@ -239,20 +239,20 @@ def _figures(res: dict, out: Path) -> list[str]:
             "fig6_extreme.png"]
 
 
-def run_paper(out: str | Path = "partcb-paper", *, bay: float = 1.0, width: float = 1.0,
-              plots: bool = True, rivals: bool = True) -> dict:
+def run_paper(out: str | Path = "partcb-paper", *, plots: bool = True, rivals: bool = True,
+              **truss_options) -> dict:
     """Run the paper's experiments and write results.json, summary.md and the figures.
 
     Parameters
     ----------
     out : path
         Output folder (created).
-    bay, width : float
-        Truss geometry [m].
     plots : bool
         Write the four PNG figures.
     rivals : bool
         Add the rival reductions (`partcb.compare`) to the summary.
+    **truss_options
+        Geometry options of `partcb.truss.paper_truss`.
 
     Returns
     -------
@@ -261,7 +261,7 @@ def run_paper(out: str | Path = "partcb-paper", *, bay: float = 1.0, width: floa
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    res = run_experiments(bay=bay, width=width)
+    res = run_experiments(**truss_options)
     claims = claims_table(res)
     res["claims"] = claims
     table = _markdown_table(claims, ["figure", "claim", "ours", "verdict"],
@@ -271,7 +271,8 @@ def run_paper(out: str | Path = "partcb-paper", *, bay: float = 1.0, width: floa
         "# partcb paper: Liu & Onoda's experiments on the reconstructed truss",
         "",
         f"Truss: {tr['n_nodes']} nodes, {tr['n_members']} members, {tr['n_dof']} DOF, "
-        f"subdomains {tr['subdomain_sizes']}, bay {tr['bay_m']} m, width {tr['width_m']} m; "
+        f"subdomains {tr['subdomain_sizes']}, geometry options {tr['options'] or 'defaults'} "
+        "(bay 1 m, width 1 m, alternating diagonals, forces in UX); "
         f"actuators at {', '.join(tr['actuator_dofs'])}; u_a = {tr['node_a_dof']}.",
         "",
         table,
