@@ -17,8 +17,9 @@ def test_bar_stiffness_and_lumped_mass_by_hand():
     L, E, A, rho, m_pt = 2.0, 7e10, 1e-4, 2700.0, 5.0
     n = np.array([1.0, 2.0, 2.0]) / 3.0
     coords = np.array([[0.0, 0, 0], L * n])
-    model = truss_model(coords, np.array([[0, 1]]), E=E, A=A, rho=rho, point_masses={1: m_pt},
-                        clamped=[0])
+    model = truss_model(
+        coords, np.array([[0, 1]]), E=E, A=A, rho=rho, point_masses={1: m_pt}, clamped=[0]
+    )
     assert model.n_dof == 3
     assert np.allclose(model.K.toarray(), E * A / L * np.outer(n, n), rtol=1e-14)
     assert np.allclose(model.M.diagonal(), rho * A * L / 2 + m_pt)
@@ -56,15 +57,18 @@ def test_model_is_frozen_and_copies_validate():
 
 def test_dof_labels_and_retained():
     coords = np.array([[0.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0]])
-    model = truss_model(coords, np.array([[0, 1], [1, 2], [0, 2]]), E=1.0, A=1.0, rho=1.0,
-                        node_ids=[10, 20, 30])
+    model = truss_model(
+        coords, np.array([[0, 1], [1, 2], [0, 2]]), E=1.0, A=1.0, rho=1.0, node_ids=[10, 20, 30]
+    )
     assert parse_dofs(model, "20:UY, 3,10:ux").tolist() == [0, 3, 4]
     with pytest.raises(ModelError, match="unknown DOF label '99:UX'"):
         parse_dofs(model, "99:UX")
     with pytest.raises(ModelError, match="out of range"):
         parse_dofs(model, [9])
-    m = model.with_(B0=sp.csr_matrix(([1.0], ([5], [0])), shape=(9, 1)),
-                    S1=sp.csr_matrix(([1.0], ([0], [7])), shape=(1, 9)))
+    m = model.with_(
+        B0=sp.csr_matrix(([1.0], ([5], [0])), shape=(9, 1)),
+        S1=sp.csr_matrix(([1.0], ([0], [7])), shape=(1, 9)),
+    )
     assert retained_dofs(m, "0").tolist() == [0, 5, 7]
 
 

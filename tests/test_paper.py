@@ -52,7 +52,8 @@ def test_claims_table_reports_failures_honestly(res):
     assert set(verdict.values()) <= {"holds", "does not hold"}
     # on the reconstructed truss these two do not reproduce (README says so, with numbers)
     assert verdict["eps(SRM) < eps(DS34) for every r from 4/34 to 34/34 (T_f = 0.1 s)"] == (
-        "does not hold")
+        "does not hold"
+    )
     assert verdict["RM34: 5 eigenvalues in 1000-2000, none above 2000"] == "does not hold"
 
 
@@ -62,12 +63,24 @@ def test_paper_command_end_to_end(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "SRM34 is much more accurate than DS34" in printed
     data = json.loads((out / "results.json").read_text())
-    for key in ("eps_ds34", "eps_srm34", "maxerr_ds34", "maxerr_srm34", "u_ref_end",
-                "ds_modes_to_match_srm34"):
+    for key in (
+        "eps_ds34",
+        "eps_srm34",
+        "maxerr_ds34",
+        "maxerr_srm34",
+        "u_ref_end",
+        "ds_modes_to_match_srm34",
+    ):
         assert key in data["response"]
     assert len(data["eigenvalues"]["full"]) == 84 and len(data["eigenvalues"]["reduced"]) == 34
     assert {"n1q", "n2q", "r", "eps_srm", "eps_ds34"} <= set(data["balance"][0])
     assert {"u_ref_end", "u_srm4_end", "u_ds4_end"} <= set(data["extreme"])
-    for f in ("fig3_eigenvalues.png", "fig4_response.png", "fig5_balance.png",
-              "fig6_extreme.png", "summary.md"):
+    for f in (
+        "fig1_truss.png",
+        "fig3_eigenvalues.png",
+        "fig4_response.png",
+        "fig5_balance.png",
+        "fig6_extreme.png",
+        "summary.md",
+    ):
         assert (out / f).stat().st_size > 1000

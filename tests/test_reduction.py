@@ -181,8 +181,9 @@ def test_sparse_eigsh_path_matches_dense():
     model = lattice_truss(8, 5, 6)
     assert model.n_dof > DENSE_EIG_MAX
     w, V = lowest_modes(model.K, model.M, 8, solver="splu")
-    w_ref = sla.eigh(model.K.toarray(), model.M.toarray(), eigvals_only=True,
-                     subset_by_index=[0, 7])
+    w_ref = sla.eigh(
+        model.K.toarray(), model.M.toarray(), eigvals_only=True, subset_by_index=[0, 7]
+    )
     assert np.allclose(w, w_ref, rtol=1e-10)
     assert np.allclose(V.T @ (model.M @ V), np.eye(8), atol=1e-10)
     res = model.K @ V - (model.M @ V) * w

@@ -45,8 +45,9 @@ def test_state_space_ode_equals_duhamel_impulse(rom):
     A, B, C, D = r.state_space(0.01)
     t = np.linspace(0, 0.05, 201)
     # unit impulse = initial state B
-    sol = solve_ivp(lambda _, x: A @ x, (0, t[-1]), B[:, 0], t_eval=t, rtol=1e-11, atol=1e-14,
-                    method="DOP853")
+    sol = solve_ivp(
+        lambda _, x: A @ x, (0, t[-1]), B[:, 0], t_eval=t, rtol=1e-11, atol=1e-14, method="DOP853"
+    )
     y_ode = (C @ sol.y)[0]
     y_duh = modal_response(rom_modal_system(r), t, kind="impulse", xi=0.01)[:, 0]
     assert np.abs(y_ode - y_duh).max() <= 1e-7 * np.abs(y_duh).max()

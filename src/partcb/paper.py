@@ -116,10 +116,15 @@ def run_experiments(**truss_options) -> dict:
     balance = []
     for n2q in range(0, 31):
         _, sys = srm(30 - n2q, n2q)
-        balance.append({
-            "n1q": 30 - n2q, "n2q": n2q, "r": (n2q + 4) / 34,
-            "eps_srm": cumulative_error(t2, u_a(sys, t2), ref2), "eps_ds34": eps_ds34_2,
-        })
+        balance.append(
+            {
+                "n1q": 30 - n2q,
+                "n2q": n2q,
+                "r": (n2q + 4) / 34,
+                "eps_srm": cumulative_error(t2, u_a(sys, t2), ref2),
+                "eps_ds34": eps_ds34_2,
+            }
+        )
 
     # 4. extreme case (Fig. 6): n_1q = n_2q = 0, N_r = n_2s = 4
     _, srm4 = srm(0, 0)
@@ -145,10 +150,21 @@ def run_experiments(**truss_options) -> dict:
         "total_mass_kg": float(model.M.diagonal().sum() / 3),
     }
     curves = {
-        "t": t, "ref": ref, "ds34": y_ds34, "srm34": y_srm34, "srm4": y_srm4, "ds4": y_ds4,
+        "t": t,
+        "ref": ref,
+        "ds34": y_ds34,
+        "srm34": y_srm34,
+        "srm4": y_srm4,
+        "ds4": y_ds4,
     }
-    return {"truss": truss, "eigenvalues": eig, "response": resp, "balance": balance,
-            "extreme": extreme, "_curves": curves}
+    return {
+        "truss": truss,
+        "eigenvalues": eig,
+        "response": resp,
+        "balance": balance,
+        "extreme": extreme,
+        "_curves": curves,
+    }
 
 
 def claims_table(res: dict) -> list[dict]:
@@ -161,42 +177,79 @@ def claims_table(res: dict) -> list[dict]:
     rel_srm4 = ext["maxerr_srm4"] / resp["u_ref_max"]
     rel_ds4 = ext["maxerr_ds4"] / resp["u_ref_max"]
     rows = [
-        ("Fig. 3", "the first 34 CM eigenvalues lie in 0-1000",
-         f"34th CM eigenvalue = {eig['full_first34_max']:.1f}", eig["full_first34_max"] < 1000),
-        ("Fig. 3", "RM34: 29 eigenvalues in 0-1000",
-         f"{eig['reduced_in_0_1000']} in 0-1000", eig["reduced_in_0_1000"] == 29),
-        ("Fig. 3", "RM34: 5 eigenvalues in 1000-2000, none above 2000",
-         f"{eig['reduced_in_1000_2000']} in 1000-2000, {eig['reduced_above_2000']} above "
-         f"(max {eig['reduced_max']:.0f})",
-         eig["reduced_in_1000_2000"] == 5 and eig["reduced_above_2000"] == 0),
-        ("Fig. 3", "lower RM eigenpairs agree with the CM",
-         f"lowest 10: max rel. error {max(eig['relerr_lowest10']):.1e}, "
-         f"min MAC {min(eig['mac_lowest10']):.4f}",
-         max(eig["relerr_lowest10"]) < 1e-2 and min(eig["mac_lowest10"]) > 0.99),
-        ("Fig. 4", "SRM34 is much more accurate than DS34 (0-0.01 s)",
-         f"eps SRM34 = {resp['eps_srm34']:.2e}, DS34 = {resp['eps_ds34']:.2e} m s "
-         f"(x{resp['eps_ds34'] / resp['eps_srm34']:.0f})",
-         resp["eps_srm34"] < 0.1 * resp["eps_ds34"]),
-        ("Fig. 4", "direct superposition needs at least 74 modes to match SRM34",
-         f"{resp['ds_modes_to_match_srm34']} modes",
-         (resp["ds_modes_to_match_srm34"] or 85) >= 74),
-        ("Fig. 5", "eps(SRM) < eps(DS34) for every r from 4/34 to 34/34 (T_f = 0.1 s)",
-         f"below for {int(below.sum())} of {below.size} r values"
-         + ("" if below.all() else f"; above for r <= {r[~below].max():.2f} "
-            f"(eps SRM at r=4/34: {eps_srm[0]:.2e} vs DS34 {eps_ds:.2e})"),
-         bool(below.all())),
-        ("Fig. 5", "larger r gives lower SRM error",
-         f"eps SRM {eps_srm[0]:.2e} at r=4/34 -> {eps_srm[-1]:.2e} at r=1 "
-         f"(non-increasing in {int(np.sum(np.diff(eps_srm) <= 1e-12 * eps_srm[0]))}"
-         f"/{eps_srm.size - 1} steps)",
-         eps_srm[-1] < eps_srm[0] and np.corrcoef(r, np.log(eps_srm))[0, 1] < -0.8),
-        ("Fig. 6", "N_r = 4: SRM4 compares well with the exact response",
-         f"max error {100 * rel_srm4:.1f}% of max abs(u_a); u_a(10 ms) = "
-         f"{1e3 * ext['u_srm4_end']:.3f} vs exact {1e3 * ext['u_ref_end']:.3f} mm",
-         rel_srm4 < 0.05),
-        ("Fig. 6", "N_r = 4: direct superposition DS4 is incorrect",
-         f"max error {100 * rel_ds4:.0f}% of max abs(u_a); u_a(10 ms) = "
-         f"{1e3 * ext['u_ds4_end']:.3f} mm", rel_ds4 > 0.2),
+        (
+            "Fig. 3",
+            "the first 34 CM eigenvalues lie in 0-1000",
+            f"34th CM eigenvalue = {eig['full_first34_max']:.1f}",
+            eig["full_first34_max"] < 1000,
+        ),
+        (
+            "Fig. 3",
+            "RM34: 29 eigenvalues in 0-1000",
+            f"{eig['reduced_in_0_1000']} in 0-1000",
+            eig["reduced_in_0_1000"] == 29,
+        ),
+        (
+            "Fig. 3",
+            "RM34: 5 eigenvalues in 1000-2000, none above 2000",
+            f"{eig['reduced_in_1000_2000']} in 1000-2000, {eig['reduced_above_2000']} above "
+            f"(max {eig['reduced_max']:.0f})",
+            eig["reduced_in_1000_2000"] == 5 and eig["reduced_above_2000"] == 0,
+        ),
+        (
+            "Fig. 3",
+            "lower RM eigenpairs agree with the CM",
+            f"lowest 10: max rel. error {max(eig['relerr_lowest10']):.1e}, "
+            f"min MAC {min(eig['mac_lowest10']):.4f}",
+            max(eig["relerr_lowest10"]) < 1e-2 and min(eig["mac_lowest10"]) > 0.99,
+        ),
+        (
+            "Fig. 4",
+            "SRM34 is much more accurate than DS34 (0-0.01 s)",
+            f"eps SRM34 = {resp['eps_srm34']:.2e}, DS34 = {resp['eps_ds34']:.2e} m s "
+            f"(x{resp['eps_ds34'] / resp['eps_srm34']:.0f})",
+            resp["eps_srm34"] < 0.1 * resp["eps_ds34"],
+        ),
+        (
+            "Fig. 4",
+            "direct superposition needs at least 74 modes to match SRM34",
+            f"{resp['ds_modes_to_match_srm34']} modes",
+            (resp["ds_modes_to_match_srm34"] or 85) >= 74,
+        ),
+        (
+            "Fig. 5",
+            "eps(SRM) < eps(DS34) for every r from 4/34 to 34/34 (T_f = 0.1 s)",
+            f"below for {int(below.sum())} of {below.size} r values"
+            + (
+                ""
+                if below.all()
+                else f"; above for r <= {r[~below].max():.2f} "
+                f"(eps SRM at r=4/34: {eps_srm[0]:.2e} vs DS34 {eps_ds:.2e})"
+            ),
+            bool(below.all()),
+        ),
+        (
+            "Fig. 5",
+            "larger r gives lower SRM error",
+            f"eps SRM {eps_srm[0]:.2e} at r=4/34 -> {eps_srm[-1]:.2e} at r=1 "
+            f"(non-increasing in {int(np.sum(np.diff(eps_srm) <= 1e-12 * eps_srm[0]))}"
+            f"/{eps_srm.size - 1} steps)",
+            eps_srm[-1] < eps_srm[0] and np.corrcoef(r, np.log(eps_srm))[0, 1] < -0.8,
+        ),
+        (
+            "Fig. 6",
+            "N_r = 4: SRM4 compares well with the exact response",
+            f"max error {100 * rel_srm4:.1f}% of max abs(u_a); u_a(10 ms) = "
+            f"{1e3 * ext['u_srm4_end']:.3f} vs exact {1e3 * ext['u_ref_end']:.3f} mm",
+            rel_srm4 < 0.05,
+        ),
+        (
+            "Fig. 6",
+            "N_r = 4: direct superposition DS4 is incorrect",
+            f"max error {100 * rel_ds4:.0f}% of max abs(u_a); u_a(10 ms) = "
+            f"{1e3 * ext['u_ds4_end']:.3f} mm",
+            rel_ds4 > 0.2,
+        ),
     ]
     return [
         {"figure": f, "claim": c, "ours": o, "verdict": "holds" if ok else "does not hold"}
@@ -210,37 +263,76 @@ def _markdown_table(rows: list[dict], keys: list[str], headers: list[str]) -> st
     return "\n".join(lines)
 
 
-def _figures(res: dict, out: Path) -> list[str]:
+def _figures(res: dict, out: Path, truss_options: dict) -> list[str]:
     from . import plots
 
     c, eig = res["_curves"], res["eigenvalues"]
-    ax = plots.frequency_diagram({
-        "CM, first 34": np.array(eig["full"][:34]),
-        "RM (partitioned), Nr = 34": np.array(eig["reduced"]),
-    }, ylim=(0, 1.05 * max(eig["reduced"])))
+    pt = paper_truss(**truss_options)
+    coords = pt.model.node_coords
+    sub_of_node = np.full(len(coords), -1)
+    for i, dofs in enumerate(pt.subdomains):
+        sub_of_node[pt.model.dof_nodes[dofs]] = i
+    direction = {"UX": [1, 0, 0], "UY": [0, 1, 0], "UZ": [0, 0, 1]}[
+        pt.model.dof_dirs[pt.actuator_dofs[0]]
+    ]
+    ax = plots.truss_plot(
+        coords,
+        pt.members,
+        node_group=sub_of_node,
+        group_names={0: "subdomain 1 (36 DOF)", 1: "subdomain 2 (48 DOF)"},
+        marks={
+            "100 kg masses": np.unique(
+                pt.model.dof_nodes[np.flatnonzero(pt.model.M.diagonal() > 50)]
+            ),
+            "node a": [pt.model.dof_nodes[pt.node_a_dof]],
+            "clamped nodes": np.flatnonzero(sub_of_node < 0),
+        },
+        arrows=(pt.model.dof_nodes[pt.actuator_dofs], direction),
+        title="Reconstructed space truss (91 members, 32 nodes)",
+    )
+    plots.save(ax, out / "fig1_truss.png")
+    ax = plots.frequency_diagram(
+        {
+            "CM, first 34": np.array(eig["full"][:34]),
+            "RM (partitioned), Nr = 34": np.array(eig["reduced"]),
+        },
+        ylim=(0, 1.05 * max(eig["reduced"])),
+    )
     plots.save(ax, out / "fig3_eigenvalues.png")
-    ax, _ = plots.response_figure(c["t"], {"DS84 (exact)": c["ref"], "DS34": c["ds34"],
-                                           "SRM34": c["srm34"]},
-                                  title="Tip displacement under four 1000 N step forces")
+    ax, _ = plots.response_figure(
+        c["t"],
+        {"DS84 (exact)": c["ref"], "DS34": c["ds34"], "SRM34": c["srm34"]},
+        title="Tip displacement under four 1000 N step forces",
+    )
     plots.save(ax, out / "fig4_response.png")
     bal = res["balance"]
     ax = plots.balance_plot(
         np.array([b["r"] for b in bal]),
-        {"SRM ($N_r$ = 34)": np.array([b["eps_srm"] for b in bal]),
-         "DS34": np.array([b["eps_ds34"] for b in bal])},
+        {
+            "SRM ($N_r$ = 34)": np.array([b["eps_srm"] for b in bal]),
+            "DS34": np.array([b["eps_ds34"] for b in bal]),
+        },
         title=r"Cumulative error of $u_a$, $T_f$ = 0.1 s",
     )
     plots.save(ax, out / "fig5_balance.png")
-    ax, _ = plots.response_figure(c["t"], {"DS84 (exact)": c["ref"], "SRM4": c["srm4"],
-                                           "DS4": c["ds4"]},
-                                  title=r"Extreme case $N_r$ = 4 ($n_{1q} = n_{2q} = 0$)")
+    ax, _ = plots.response_figure(
+        c["t"],
+        {"DS84 (exact)": c["ref"], "SRM4": c["srm4"], "DS4": c["ds4"]},
+        title=r"Extreme case $N_r$ = 4 ($n_{1q} = n_{2q} = 0$)",
+    )
     plots.save(ax, out / "fig6_extreme.png")
-    return ["fig3_eigenvalues.png", "fig4_response.png", "fig5_balance.png",
-            "fig6_extreme.png"]
+    return [
+        "fig1_truss.png",
+        "fig3_eigenvalues.png",
+        "fig4_response.png",
+        "fig5_balance.png",
+        "fig6_extreme.png",
+    ]
 
 
-def run_paper(out: str | Path = "partcb-paper", *, plots: bool = True, rivals: bool = True,
-              **truss_options) -> dict:
+def run_paper(
+    out: str | Path = "partcb-paper", *, plots: bool = True, rivals: bool = True, **truss_options
+) -> dict:
     """Run the paper's experiments and write results.json, summary.md and the figures.
 
     Parameters
@@ -264,8 +356,11 @@ def run_paper(out: str | Path = "partcb-paper", *, plots: bool = True, rivals: b
     res = run_experiments(**truss_options)
     claims = claims_table(res)
     res["claims"] = claims
-    table = _markdown_table(claims, ["figure", "claim", "ours", "verdict"],
-                            ["figure", "paper's claim", "partcb (reconstructed truss)", "verdict"])
+    table = _markdown_table(
+        claims,
+        ["figure", "claim", "ours", "verdict"],
+        ["figure", "paper's claim", "partcb (reconstructed truss)", "verdict"],
+    )
     tr = res["truss"]
     md = [
         "# partcb paper: Liu & Onoda's experiments on the reconstructed truss",
@@ -286,7 +381,7 @@ def run_paper(out: str | Path = "partcb-paper", *, plots: bool = True, rivals: b
             rv = compare_paper(sizes=(4, 10, 34), out=None, plots=False)
             res["rivals"] = rv["runs"]
             md += ["", "## Rival reductions at equal size", "", rv["table"]]
-    figs = _figures(res, out) if plots else []
+    figs = _figures(res, out, truss_options) if plots else []
     res["figures"] = figs
     curves = res.pop("_curves")
     (out / "results.json").write_text(json.dumps(res, indent=1, default=float))

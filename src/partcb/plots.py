@@ -15,6 +15,7 @@ __all__ = [
     "response_plot",
     "response_figure",
     "balance_plot",
+    "truss_plot",
     "save",
 ]
 
@@ -32,8 +33,9 @@ def save(ax, path) -> None:
     ax.figure.savefig(path, dpi=150)
 
 
-def frequency_diagram(columns: Mapping[str, np.ndarray], *, ax=None, bands=(1000.0, 2000.0),
-                      ylim=None):
+def frequency_diagram(
+    columns: Mapping[str, np.ndarray], *, ax=None, bands=(1000.0, 2000.0), ylim=None
+):
     """Frequency diagram (paper Fig. 3): one column of ticks per model, at each eigenvalue.
 
     Parameters
@@ -50,7 +52,7 @@ def frequency_diagram(columns: Mapping[str, np.ndarray], *, ax=None, bands=(1000
     Axes
     """
     ax = ax or new_axes()
-    for k, (label, w2) in enumerate(columns.items()):
+    for k, w2 in enumerate(columns.values()):
         ax.hlines(w2, k - 0.3, k + 0.3, color=f"C{k}", lw=1.2)
     for b in bands:
         ax.axhline(b, color="0.5", ls="--", lw=0.8)
@@ -63,8 +65,15 @@ def frequency_diagram(columns: Mapping[str, np.ndarray], *, ax=None, bands=(1000
     return ax
 
 
-def response_plot(t: np.ndarray, curves: Mapping[str, np.ndarray], *, ax=None,
-                  ylabel: str = r"$u_a$ [mm]", scale: float = 1e3, title: str = ""):
+def response_plot(
+    t: np.ndarray,
+    curves: Mapping[str, np.ndarray],
+    *,
+    ax=None,
+    ylabel: str = r"$u_a$ [mm]",
+    scale: float = 1e3,
+    title: str = "",
+):
     """Time histories of one output, several models overlaid (paper Figs. 4 and 6).
 
     Parameters
@@ -86,8 +95,9 @@ def response_plot(t: np.ndarray, curves: Mapping[str, np.ndarray], *, ax=None,
     ax = ax or new_axes()
     styles = ["-", "--", "-.", ":"]
     for k, (label, y) in enumerate(curves.items()):
-        ax.plot(t * 1e3, np.asarray(y) * scale, styles[k % 4], lw=1.6 if k == 0 else 1.2,
-                label=label)
+        ax.plot(
+            t * 1e3, np.asarray(y) * scale, styles[k % 4], lw=1.6 if k == 0 else 1.2, label=label
+        )
     ax.set_xlabel("time [ms]")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
@@ -97,8 +107,14 @@ def response_plot(t: np.ndarray, curves: Mapping[str, np.ndarray], *, ax=None,
     return ax
 
 
-def response_figure(t: np.ndarray, curves: Mapping[str, np.ndarray], *, title: str = "",
-                    ylabel: str = r"$u_a$ [mm]", scale: float = 1e3):
+def response_figure(
+    t: np.ndarray,
+    curves: Mapping[str, np.ndarray],
+    *,
+    title: str = "",
+    ylabel: str = r"$u_a$ [mm]",
+    scale: float = 1e3,
+):
     """Responses on top and their errors against the first curve below.
 
     Parameters
@@ -125,8 +141,13 @@ def response_figure(t: np.ndarray, curves: Mapping[str, np.ndarray], *, title: s
     items = list(curves.items())
     ref_label, ref = items[0]
     for k, (label, y) in enumerate(items[1:], 1):
-        bot.plot(t * 1e3, (np.asarray(y) - ref) * scale, ["-", "--", "-.", ":"][k % 4],
-                 color=f"C{k}", label=f"{label} - {ref_label}")
+        bot.plot(
+            t * 1e3,
+            (np.asarray(y) - ref) * scale,
+            ["-", "--", "-.", ":"][k % 4],
+            color=f"C{k}",
+            label=f"{label} - {ref_label}",
+        )
     bot.axhline(0, color="0.5", lw=0.8)
     bot.set_xlabel("time [ms]")
     bot.set_ylabel("error " + ylabel)
@@ -159,6 +180,75 @@ def balance_plot(r: np.ndarray, eps: Mapping[str, np.ndarray], *, ax=None, title
     ax.set_ylabel(r"cumulative error $\varepsilon = \int_0^{T_f}|u_a - u_a^{DS84}|\,dt$ [m s]")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
+    if title:
+        ax.set_title(title)
+    return ax
+
+
+def truss_plot(
+    coords: np.ndarray,
+    members: np.ndarray,
+    *,
+    node_group: np.ndarray | None = None,
+    group_names: Mapping[int, str] | None = None,
+    marks: Mapping[str, np.ndarray] | None = None,
+    arrows: tuple[np.ndarray, np.ndarray] | None = None,
+    title: str = "",
+):
+    """3-D view of a truss: members coloured by the group of their nodes (e.g. subdomain).
+
+    Parameters
+    ----------
+    coords : ndarray, shape (n_nodes, 3)
+    members : ndarray of int, shape (n_members, 2)
+    node_group : ndarray of int, shape (n_nodes,), optional
+        Group of each node (``-1``: clamped / none); a member takes its groups' max.
+    group_names : mapping group -> label, optional
+    marks : mapping label -> node indices, optional
+        Nodes to mark (e.g. added masses).
+    arrows : (nodes, direction), optional
+        Force arrows at the given nodes along a unit direction vector.
+    title : str
+
+    Returns
+    -------
+    Axes3D
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.2, 7.0), layout="constrained")
+    ax = fig.add_subplot(projection="3d")
+    g = np.zeros(len(coords), int) if node_group is None else np.asarray(node_group)
+    mg = np.maximum(g[members[:, 0]], g[members[:, 1]])
+    names = dict(group_names or {})
+    for grp in np.unique(mg):
+        seg = members[mg == grp]
+        for k, (a, b) in enumerate(seg):
+            xyz = coords[[a, b]]
+            ax.plot(
+                *xyz.T,
+                color="0.6" if grp < 0 else f"C{grp}",
+                lw=1.2,
+                label=names.get(int(grp)) if k == 0 else None,
+            )
+    for k, (label, nodes) in enumerate((marks or {}).items()):
+        ax.scatter(*coords[nodes].T, s=40, color=f"C{k + 3}", label=label, depthshade=False)
+    if arrows is not None:
+        nodes, d = arrows
+        span = np.ptp(coords, axis=0)
+        length = 0.5 * np.min(span[span > 0])
+        ax.quiver(
+            *coords[nodes].T,
+            *np.repeat(np.asarray(d, float)[None] * length, len(nodes), 0).T,
+            color="k",
+            label="forces",
+            arrow_length_ratio=0.3,
+        )
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_box_aspect(np.ptp(coords, axis=0) + 0.3 * np.ptp(coords, axis=0).max())
+    fig.legend(loc="lower center", fontsize=8, ncols=2)
     if title:
         ax.set_title(title)
     return ax
