@@ -97,8 +97,8 @@ def test_theorem_equals_literal_random_spd(seed, consistent):
 def test_theorem_property(seed, n, n_sub, consistent):
     model = random_model(n=n, seed=seed, consistent_mass=consistent, n_in=1)
     rng = np.random.default_rng(seed)
-    part = Partition(np.sort(rng.integers(0, n_sub, n)) if n_sub > 1 else np.zeros(n, int))
-    part = Partition(np.unique(part.subdomain, return_inverse=True)[1])  # no empty ones
+    labels = np.sort(rng.integers(0, n_sub, n))
+    part = Partition(np.unique(labels, return_inverse=True)[1])  # renumbered: none empty
     retained = np.unique(np.concatenate([[0], rng.choice(n, 2, replace=False)]))
     is_s = np.isin(np.arange(n), retained)
     n_modes = [
@@ -198,3 +198,31 @@ def test_bad_mode_counts(truss):
         reduce(pt.model, partition=part, n_modes=[37, 2])
     with pytest.raises(ModelError, match="2 subdomains"):
         reduce(pt.model, partition=part, n_modes=[3])
+
+
+def test_consistent_mass_truss_theorem_and_bounds():
+    pt = paper_truss(mass="consistent")
+    model = pt.model
+    assert model.M.nnz > model.n_dof  # really consistent (off-diagonal terms)
+    # the consistent and lumped bar masses carry the same rigid-translation mass
+    from partcb.truss import truss_model
+
+    coords = model.node_coords
+    for mass in ("lumped", "consistent"):
+        free = truss_model(coords, pt.members, E=1e7, A=1e-3, rho=2700.0, mass=mass)
+        r = np.tile([1.0, 0.0, 0.0], len(coords))
+        assert r @ free.M @ r == pytest.approx(2700.0 * 1e-3 * _total_length(pt), rel=1e-12)
+    part = Partition.from_sets(pt.subdomains, 84)
+    T, T_lit = _theorem_vs_literal(model, part, [10, 20], pt.actuator_dofs)
+    assert np.abs(T - T_lit).max() <= 1e-11 * np.abs(T_lit).max()
+    w_full, _ = full_modes(model)
+    rom = reduce(model, partition=part, n_modes=[10, 20])
+    assert np.all(rom.omega2 >= w_full[:34] * (1 - 1e-12))
+    assert np.max(np.abs(rom.omega2[:5] - w_full[:5]) / w_full[:5]) < 1e-2
+    rom_all = reduce(model, partition=part, n_modes=[36, 44])
+    assert np.max(np.abs(rom_all.omega2 - w_full) / w_full) < 1e-10
+
+
+def _total_length(pt):
+    xyz = pt.model.node_coords
+    return np.linalg.norm(xyz[pt.members[:, 1]] - xyz[pt.members[:, 0]], axis=1).sum()

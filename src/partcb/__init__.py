@@ -6,11 +6,17 @@ representation with the actuator/sensor DOF kept physical, and the interface DOF
 eliminated through the paper's theorem ``D = Km^-1 Kd T~ eta = T eta``.
 """
 
+from .io import ModelFileError, load_model, load_rom, save_model, save_rom
 from .model import ModelError, PartcbError, StructuralModel, parse_dofs, retained_dofs
 from .truss import lattice_truss, paper_truss, truss_model
 
 __all__ = [
     "ModelError",
+    "ModelFileError",
+    "load_model",
+    "save_model",
+    "load_rom",
+    "save_rom",
     "PartcbError",
     "StructuralModel",
     "parse_dofs",

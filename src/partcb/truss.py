@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
@@ -28,9 +29,10 @@ def truss_model(
     point_masses: Mapping[int, float] | None = None,
     clamped: Sequence[int] = (),
     node_ids: Sequence[int] | None = None,
+    mass: Literal["lumped", "consistent"] = "lumped",
     name: str = "truss",
 ) -> StructuralModel:
-    """Assemble K and lumped M of a 3-D pin-jointed truss.
+    """Assemble K and M (lumped or consistent) of a 3-D pin-jointed truss.
 
     Parameters
     ----------
@@ -46,6 +48,9 @@ def truss_model(
         Node indices whose DOF are removed.
     node_ids : sequence of int, optional
         External node ids (default: the row index).
+    mass : {"lumped", "consistent"}
+        Bar mass: half to each end (the paper's assumption), or the consistent bar
+        matrix ``rho A L / 6 [[2I, I], [I, 2I]]``. Point masses are lumped either way.
     name : str
         Name of the model.
 
@@ -79,9 +84,20 @@ def truss_model(
     cols = np.tile(dofs, (1, 6)).ravel()
     N = 3 * n_nodes
     K = sp.coo_matrix((ke.ravel(), (rows, cols)), shape=(N, N)).tocsr()
+    if mass not in ("lumped", "consistent"):
+        raise ModelError(f"mass must be 'lumped' or 'consistent', got {mass!r}")
+    m_bar = rho * A * L
+    if mass == "consistent":
+        me = np.kron(np.array([[2.0, 1.0], [1.0, 2.0]]) / 6.0, np.eye(3))
+        M_bars = sp.coo_matrix(
+            ((m_bar[:, None, None] * me).ravel(), (rows, cols)), shape=(N, N)
+        ).tocsr()
+        m_bar = np.zeros_like(m_bar)
+    else:
+        M_bars = sp.csr_matrix((N, N))
     m_node = np.zeros(n_nodes)
-    np.add.at(m_node, members[:, 0], 0.5 * rho * A * L)
-    np.add.at(m_node, members[:, 1], 0.5 * rho * A * L)
+    np.add.at(m_node, members[:, 0], 0.5 * m_bar)
+    np.add.at(m_node, members[:, 1], 0.5 * m_bar)
     for node, m in (point_masses or {}).items():
         m_node[node] += m
     m_dof = np.repeat(m_node, 3)
@@ -90,7 +106,7 @@ def truss_model(
     free = np.repeat(free_node, 3)
     idx = np.flatnonzero(free)
     K = K[idx][:, idx]
-    M = sp.diags(m_dof[idx]).tocsr()
+    M = (M_bars[idx][:, idx] + sp.diags(m_dof[idx])).tocsr()
     ids = np.arange(n_nodes) if node_ids is None else np.asarray(node_ids, dtype=np.int64)
     dirs = np.tile(np.array(["UX", "UY", "UZ"]), n_nodes)[idx]
     return StructuralModel(
@@ -142,6 +158,7 @@ def paper_truss(
     force_dir: str = "UX",
     node_a: int = 0,
     diagonals: str = "alternate",
+    mass: Literal["lumped", "consistent"] = "lumped",
 ) -> PaperTruss:
     """The 84-DOF space truss of Liu & Onoda, reconstructed (METHOD.md).
 
@@ -167,6 +184,8 @@ def paper_truss(
         Which tip node (0-3) is node a; ``u_a`` is its displacement in ``force_dir``.
     diagonals : {"alternate", "same"}
         Face-diagonal pattern: alternating from bay to bay, or all the same way.
+    mass : {"lumped", "consistent"}
+        Member mass model (the paper assumes lumped).
 
     Returns
     -------
@@ -200,6 +219,7 @@ def paper_truss(
         rho=rho,
         point_masses=masses,
         clamped=[node(0, c) for c in range(per)],
+        mass=mass,
         name="Liu-Onoda space truss",
     )
     labels = base.labels
@@ -224,6 +244,7 @@ def lattice_truss(
     E: float = 7e10,
     A: float = 1e-4,
     rho: float = 2700.0,
+    clamped: bool = True,
     name: str | None = None,
 ) -> StructuralModel:
     """A 3-D bar lattice of ``nx*ny*nz`` nodes clamped on its ``x = 0`` face.
@@ -239,6 +260,9 @@ def lattice_truss(
         Cell size [m].
     E, A, rho : float
         Bar properties.
+    clamped : bool
+        Clamp the ``x = 0`` face; ``False`` gives a free-free lattice (six rigid-body
+        modes, ``3*nx*ny*nz`` DOF).
     name : str, optional
         Model name.
 
@@ -271,6 +295,6 @@ def lattice_truss(
         E=E,
         A=A,
         rho=rho,
-        clamped=ids[0].ravel(),
+        clamped=ids[0].ravel() if clamped else (),
         name=name or f"lattice {nx}x{ny}x{nz}",
     )
