@@ -101,6 +101,26 @@ def _progress(args: argparse.Namespace):
     return functools.partial(tqdm, file=sys.stderr, disable=None, leave=False)
 
 
+class _Stages:
+    """A progress bar over the stages of a command (which one is running, how long)."""
+
+    def __init__(self, args: argparse.Namespace, names: Sequence[str]) -> None:
+        wrap = _progress(args)
+        self.names, self.i = list(names), 0
+        self.bar = None if wrap is None else wrap(total=len(names), desc=names[0], unit="stage")
+
+    def next(self) -> None:
+        if self.bar is not None:
+            self.i += 1
+            self.bar.update(1)
+            if self.i < len(self.names):
+                self.bar.set_description(self.names[self.i])
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def _say(args: argparse.Namespace, text: str) -> None:
     if not getattr(args, "quiet", False):
         print(text)
@@ -251,6 +271,23 @@ def _reduce(p: argparse.ArgumentParser):
     o.add_argument("--quiet", "-q", action="store_true", help="no report, no progress bars")
 
     def run(args: argparse.Namespace) -> int:
+        from .model import ModelError
+
+        _check_out_path(args.out)
+        _parse_xi(args.xi, 1)  # bad values fail before any work
+        if args.modes is not None:
+            _parse_modes(args.modes)
+        if args.max_modes is not None and args.fmax_hz is None:
+            raise ModelError("--max-modes goes with --fmax-hz")
+        if args.fmax_factor is not None and args.fmax_hz is None:
+            raise ModelError("--fmax-factor goes with --fmax-hz")
+        stages = _Stages(args, ["load", "partition", "mode budget", "basis T", "project", "save"])
+        try:
+            return _reduce_run(args, stages)
+        finally:
+            stages.close()
+
+    def _reduce_run(args: argparse.Namespace, stages: _Stages) -> int:
         import os
         import time
 
@@ -274,15 +311,11 @@ def _reduce(p: argparse.ArgumentParser):
         )
         from .reduction import partitioned_basis, project
 
-        _check_out_path(args.out)
-        if args.max_modes is not None and args.fmax_hz is None:
-            raise ModelError("--max-modes goes with --fmax-hz")
-        if args.fmax_factor is not None and args.fmax_hz is None:
-            raise ModelError("--fmax-factor goes with --fmax-hz")
         times: dict[str, float] = {}
         tic = time.perf_counter()
         model = _load_cli_model(args)
         times["load"] = time.perf_counter() - tic
+        stages.next()
         given_io = (model.B0 is not None, model.S1 is not None)
         retained = retained_dofs(model, args.retain)
         if retained.size == 0:
@@ -308,6 +341,7 @@ def _reduce(p: argparse.ArgumentParser):
         else:
             partition = metis_partition(model, args.subdomains, seed=args.seed)
         times["partition"] = time.perf_counter() - t0
+        stages.next()
         prep = partition_report(partition, model)
         _say(args, format_partition_report(prep))
 
@@ -333,6 +367,7 @@ def _reduce(p: argparse.ArgumentParser):
                 else:
                     budget = budget_total(model, partition, retained, modes, **kw)
             times["budget"] = time.perf_counter() - t0
+            stages.next()
             _say(args, format_budget(budget))
             t0 = time.perf_counter()
             basis = partitioned_basis(
@@ -346,9 +381,11 @@ def _reduce(p: argparse.ArgumentParser):
                 subdomain_modes=budget.modes,
             )
             times["basis"] = time.perf_counter() - t0
+            stages.next()
         t0 = time.perf_counter()
         rom = project(model, basis, method="partitioned", keep_T=True)
         times["project"] = time.perf_counter() - t0
+        stages.next()
         xi = _parse_xi(args.xi, rom.n_r)
         info = basis.info
         settings = {
@@ -373,6 +410,8 @@ def _reduce(p: argparse.ArgumentParser):
         t0 = time.perf_counter()
         save_rom(rom, args.out, xi=xi, include_T=args.save_T, settings=settings)
         times["save"] = time.perf_counter() - t0
+        stages.next()
+        stages.close()
         settings["times_s"] = times
         if info.get("n_rigid_null"):
             _say(
@@ -444,6 +483,112 @@ def _check(p: argparse.ArgumentParser):
         if args.out:
             files = write_check(rep, args.out, plots=not args.no_plots)
             print(f"wrote {', '.join(str(f) for f in files)}")
+        return 0
+
+    return run
+
+
+# ------------------------------------------------------------------------- compare
+@command("compare", "rival reductions side by side at equal size, with a closed-loop check")
+def _compare(p: argparse.ArgumentParser):
+    p.epilog = (
+        "'partcb compare paper' runs the paper's truss. On your model, --sizes are reduced "
+        "sizes N_r in DOF (balanced truncation keeps 2 N_r states); a method that has no "
+        "model of a size (Guyan off N_r = retained DOF, Craig-Bampton below interface + "
+        "retained) is left out. Without --inputs/--sensors the retained DOF are unit force "
+        "inputs and displacement outputs."
+    )
+    p.add_argument("source", nargs="?", choices=["paper"], help="'paper': the paper's truss")
+    _model_options(p)
+    g = p.add_argument_group("comparison")
+    g.add_argument("--sizes", metavar="N,N,..", help="reduced sizes (paper default 4,10,34)")
+    g.add_argument(
+        "--methods",
+        default="partitioned,modal,modal_static,guyan,craig_bampton,balanced",
+        metavar="M,M,..",
+        help="methods to run (default all)",
+    )
+    g.add_argument("--retain", metavar="DOFS", default="", help="retained DOF (as in reduce)")
+    part = g.add_mutually_exclusive_group()
+    part.add_argument(
+        "--subdomains", type=int, default=2, metavar="N", help="METIS subdomains (default 2)"
+    )
+    part.add_argument("--partition", metavar="FILE", help="partition file (node/DOF -> subdomain)")
+    g.add_argument("--seed", type=int, default=0, help="METIS seed (default 0)")
+    g.add_argument(
+        "--xi", type=float, default=0.005, help="modal damping of every mode (default 0.005)"
+    )
+    g.add_argument("--k", type=int, default=10, help="lowest modes compared (default 10)")
+    g.add_argument("--tf", type=float, metavar="S", help="response window [s]")
+    g.add_argument("--q-y", type=float, default=10.0, help="LQG output weight (default 10)")
+    g.add_argument("--solver", choices=["auto", "splu", "pardiso", "cholmod"], default="auto")
+    p.add_argument("--out", default="partcb-compare", metavar="DIR", help="output folder")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+
+    def run(args: argparse.Namespace) -> int:
+        from .compare import (
+            CompareSettings,
+            LQGWeights,
+            compare_model,
+            compare_paper,
+            write_outputs,
+        )
+        from .model import ModelError, retained_dofs
+
+        if args.source == "paper" and (args.model or args.stiffness or args.mass):
+            raise ModelError("give either 'paper' or a model (--model / --stiffness --mass)")
+        sizes = args.sizes or ("4,10,34" if args.source == "paper" else None)
+        if sizes is None:
+            raise ModelError("give --sizes N,N,... (reduced sizes in DOF)")
+        try:
+            sizes = [int(v) for v in sizes.split(",") if v.strip()]
+        except ValueError:
+            raise ModelError(f"--sizes takes integers such as 4,10,34, got {sizes!r}") from None
+        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+        settings = CompareSettings(
+            xi=args.xi,
+            k_eig=args.k,
+            t_final=args.tf if args.tf is not None or args.source != "paper" else 0.1,
+            weights=LQGWeights(q_y=args.q_y),
+        )
+        if args.source == "paper":
+            res = compare_paper(
+                sizes,
+                out=None,
+                plots=False,
+                settings=settings,
+                solver=args.solver,
+                methods=methods,
+            )
+        else:
+            from .check import default_io
+            from .partition import metis_partition, read_partition_file
+
+            model = _load_cli_model(args)
+            retained = retained_dofs(model, args.retain)
+            if retained.size == 0:
+                raise ModelError("nothing to retain: give --retain DOFS or --inputs B0")
+            model = default_io(model, retained)
+            if args.partition:
+                partition = read_partition_file(args.partition, model)
+            else:
+                partition = metis_partition(model, args.subdomains, seed=args.seed)
+            res = compare_model(
+                model,
+                sizes,
+                partition=partition,
+                retained=retained,
+                methods=methods,
+                settings=settings,
+                solver=args.solver,
+                progress=_progress(args),
+            )
+        files = write_outputs(res, args.out, plots=not args.no_plots)
+        print(res["table"])
+        for s in res["skipped"]:
+            print(f"  (no {s['method']} at N_r = {s['size']}: {s['reason']})")
+        print(f"\nwrote {args.out}/ ({', '.join(files)})")
         return 0
 
     return run

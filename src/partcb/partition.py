@@ -276,12 +276,14 @@ def read_partition_file(path: str | os.PathLike, model: StructuralModel) -> Part
     vertex, nv = _dof_vertices(model)
     try:
         if path.endswith(".npy"):
-            vec = np.load(path, allow_pickle=False)
-            return _from_vector(np.asarray(vec), model, vertex, nv, name)
-        with open(path, encoding="utf-8") as fh:
-            lines = fh.read().splitlines()
+            vec = np.asarray(np.load(path, allow_pickle=False))
+        else:
+            with open(path, encoding="utf-8") as fh:
+                lines = fh.read().splitlines()
     except (ValueError, OSError, UnicodeDecodeError) as exc:
         raise ModelError(f"partition file {name}: cannot read it ({exc})") from None
+    if path.endswith(".npy"):
+        return _from_vector(vec, model, vertex, nv, name)
     rows = [(k + 1, ln.split("#", 1)[0].strip()) for k, ln in enumerate(lines)]
     rows = [(k, ln) for k, ln in rows if ln]
     if not rows:

@@ -57,6 +57,10 @@ __all__ = [
 ]
 
 
+#: Right-hand sides per block solve for T (PARDISO reaches its per-vector speed by ~32-64).
+SOLVE_BLOCK = 64
+
+
 class FreeFreeError(PartcbError, ValueError):
     """``K_oo`` is singular: the retained DOF do not restrain all rigid-body motion."""
 
@@ -110,7 +114,19 @@ class Basis:
 
 def _subdomain_eig(K_i: sp.spmatrix, M_i: sp.spmatrix, n_q: int, solver: str, shift: float):
     # module-level so that process pools and Dask can ship it
-    return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name="k_i^o")
+    try:
+        return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name="k_i^o")
+    except SingularMatrixError:
+        if shift < 0:
+            raise
+    # a floating subdomain (k_i^o singular although K_oo is not): shift below zero
+    return lowest_modes(K_i, M_i, n_q, solver=solver, shift=-_mass_shift(K_i, M_i), name="k_i^o")
+
+
+def _mass_shift(K: sp.spmatrix, M: sp.spmatrix) -> float:
+    """A small ``alpha`` making ``K + alpha M`` positive definite for singular PSD ``K``."""
+    d = K.diagonal() / np.maximum(M.diagonal(), np.finfo(float).tiny)
+    return 1e-6 * float(np.median(d[np.isfinite(d) & (d > 0)]))
 
 
 def fixed_interface_modes(
@@ -187,12 +203,20 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
             "every rigid-body motion (a free-free structure). Use free_free='auto' "
             "(CLI: --free-free) for a mass-shifted factorization with rigid-body modes kept."
         )
-    d = K_oo.diagonal() / np.maximum(M_oo.diagonal(), np.finfo(float).tiny)
-    alpha = 1e-6 * float(np.median(d[np.isfinite(d) & (d > 0)]))
+    alpha = _mass_shift(K_oo, M_oo)
     shift = -alpha
     F = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
-    w, V = lowest_modes(K_oo, M_oo, min(7, K_oo.shape[0] - 1), factor=F, shift=shift)
-    Z = V[:, np.abs(w) < 1e-3 * alpha]
+    # 6 rigid-body modes per free piece: retained DOF that cut the structure into several
+    # floating pieces leave more, so ask for more modes until a non-null one shows up
+    n = K_oo.shape[0]
+    k = min(7, n - 1)
+    while True:
+        w, V = lowest_modes(K_oo, M_oo, k, factor=F, shift=shift)
+        null = np.abs(w) < 1e-3 * alpha
+        if not null.all() or k >= n - 1:
+            break
+        k = min(2 * k, n - 1)
+    Z = V[:, null]
     return F, Z, shift
 
 
@@ -221,20 +245,28 @@ def _solve_K_oo(F: Factor, K_oo, M_oo, Z: np.ndarray, shift: float, R: np.ndarra
     With a null space ``Z`` the right-hand side is made consistent by inertia relief
     (``P = I - M Z Z'``) and solved by iterative refinement on the shifted factor.
     """
-    if Z.shape[1] == 0:
+    if Z.shape[1] == 0 and shift == 0.0:
         return F.solve(R)
     R = R - M_oo @ (Z @ (Z.T @ R))
     X = np.zeros_like(R)
     nrm = np.linalg.norm(R, axis=0)
     nrm[nrm == 0] = 1.0
+    prev = np.inf
     for _ in range(100):
         res = R - K_oo @ X
-        if np.max(np.linalg.norm(res, axis=0) / nrm) < 1e-13:
+        err = float(np.max(np.linalg.norm(res, axis=0) / nrm))
+        # stop at 1e-13 or where round-off stalls the refinement (K_oo Z is only ~0)
+        if err < 1e-13 or (err > 0.5 * prev and err < 1e-8):
             break
+        prev = err
         X += F.solve(res)
         X -= Z @ (Z.T @ (M_oo @ X))
     else:
-        warnings.warn("shifted solve for T did not converge to 1e-13", RuntimeWarning, stacklevel=3)
+        warnings.warn(
+            f"shifted solve for T stopped at relative residual {err:.1e}",
+            RuntimeWarning,
+            stacklevel=3,
+        )
     return X
 
 
@@ -247,6 +279,7 @@ def partitioned_basis(
     solver: str = "auto",
     free_free: Literal["auto", "error"] = "auto",
     executor: Executor | None = None,
+    subdomain_modes: Sequence[SubdomainModes] | None = None,
 ) -> Basis:
     """The basis ``T`` of the paper's theorem, Eq. (13), for any placement of retained DOF.
 
@@ -267,12 +300,24 @@ def partitioned_basis(
         `FreeFreeError`.
     executor : Executor, optional
         Parallel runner of the subdomain eigen-solves.
+    subdomain_modes : sequence of SubdomainModes, optional
+        Fixed-interface modes already computed (e.g. by `partcb.budget`) for this
+        partition and retained set; ``n_modes`` must then match their counts.
 
     Returns
     -------
     Basis
         ``T`` with columns ordered ``[q_1, s_1, q_2, s_2, ...]`` (``eta`` of Eq. 9),
         followed by the rigid-body null-space vectors in the free-free case.
+
+    Notes
+    -----
+    A floating subdomain (singular ``k_i^o``) has zero-frequency fixed-interface
+    modes, for which ``K_oo^-1 E_i k_i^o phi = lambda K_oo^-1 E_i m_i^o phi`` vanishes;
+    their column is taken as the limit direction ``K_oo^-1 E_i m_i^o phi``. If that
+    load has no part left after inertia relief (the mode is a rigid-body motion
+    already in the null space of ``K_oo``), the column is dropped
+    (``info["n_dropped_rigid"]``).
     """
     if partition.n_dof != model.n_dof:
         raise ModelError(
@@ -288,7 +333,8 @@ def partitioned_basis(
     o = np.flatnonzero(~is_s)
     pos_o = np.full(model.n_dof, -1)
     pos_o[o] = np.arange(o.size)
-    K_oo = model.K[o][:, o]
+    K_o = model.K[o]  # rows o once: K_oo and the retained couplings K[o, s] both need them
+    K_oo = K_o[:, o]
     M_oo = model.M[o][:, o]
 
     t0 = time.perf_counter()
@@ -296,34 +342,57 @@ def partitioned_basis(
     times["factor_K_oo"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    subs = fixed_interface_modes(
-        model, partition, retained, n_modes, solver=solver, shift=shift, executor=executor
-    )
+    if subdomain_modes is None:
+        subs = fixed_interface_modes(
+            model, partition, retained, n_modes, solver=solver, shift=shift, executor=executor
+        )
+    else:
+        subs = _check_subdomain_modes(subdomain_modes, partition, is_s, n_modes)
     times["subdomain_modes"] = time.perf_counter() - t0
 
     n_r = sum(sm.n_q + sm.s.size for sm in subs)
-    R = np.zeros((o.size, n_r))
+    R = np.zeros((o.size, n_r), order="F")  # column blocks of R go to the solver uncopied
     s_cols, s_dofs = [], []
+    keep = np.ones(n_r, dtype=bool)
     c = 0
     for sm in subs:
         if sm.n_q:
-            R[pos_o[sm.o], c : c + sm.n_q] = model.K[sm.o][:, sm.o] @ sm.Phi
+            K_i, M_i = model.K[sm.o][:, sm.o], model.M[sm.o][:, sm.o]
+            R_i = K_i @ sm.Phi
+            rigid = sm.omega2 <= 1e-8 * _diag_ratio_max(K_i, M_i)
+            if rigid.any():  # floating subdomain: the limit direction (see Notes)
+                R_i[:, rigid] = M_i @ sm.Phi[:, rigid]
+                if Z.shape[1]:
+                    Rr = R_i[:, rigid]
+                    g = np.zeros((o.size, Rr.shape[1]))
+                    g[pos_o[sm.o]] = Rr
+                    left = np.linalg.norm(g - M_oo @ (Z @ (Z.T @ g)), axis=0)
+                    dead = left <= 1e-8 * np.linalg.norm(Rr, axis=0)
+                    keep[c + np.flatnonzero(rigid)[dead]] = False
+                    R_i[:, np.flatnonzero(rigid)[dead]] = 0.0
+            R[pos_o[sm.o], c : c + sm.n_q] = R_i
         c += sm.n_q
         s_cols.extend(range(c, c + sm.s.size))
         s_dofs.extend(sm.s)
         c += sm.s.size
     s_cols, s_dofs = np.asarray(s_cols, int), np.asarray(s_dofs, int)
     if s_dofs.size:
-        R[:, s_cols] = -(model.K[o][:, s_dofs]).toarray()
+        R[:, s_cols] = -(K_o[:, s_dofs]).toarray()
+    del K_o
 
     t0 = time.perf_counter()
-    T_o = _solve_K_oo(F, K_oo, M_oo, Z, shift, R)
+    # Solve in column blocks written straight into T: T is the only N x N_r array besides
+    # R, and a block of SOLVE_BLOCK right-hand sides is as fast per vector as all of them.
+    T = np.zeros((model.n_dof, n_r + Z.shape[1]))
+    for j in range(0, n_r, SOLVE_BLOCK):
+        jj = min(j + SOLVE_BLOCK, n_r)  # T has the null-space columns after n_r
+        T[o, j:jj] = _solve_K_oo(F, K_oo, M_oo, Z, shift, R[:, j:jj])
     times["solve_T"] = time.perf_counter() - t0
     del R
-    T = np.zeros((model.n_dof, n_r + Z.shape[1]))
-    T[o, :n_r] = T_o
     T[s_dofs, s_cols] = 1.0
     T[o, n_r:] = Z
+    if not keep.all():
+        T = T[:, np.concatenate([keep, np.ones(Z.shape[1], dtype=bool)])]
     times["total"] = time.perf_counter() - tic
     info = {
         "method": "partitioned",
@@ -332,12 +401,43 @@ def partitioned_basis(
         "n_modes": [sm.n_q for sm in subs],
         "n_retained": [int(sm.s.size) for sm in subs],
         "n_rigid_null": int(Z.shape[1]),
+        "n_dropped_rigid": int((~keep).sum()),
         "shift": shift,
         "solver": getattr(F, "backend", "?"),
         "times_s": times,
         "subdomain_omega2": [sm.omega2.tolist() for sm in subs],
     }
     return Basis(T, retained, info)
+
+
+def _diag_ratio_max(K: sp.spmatrix, M: sp.spmatrix) -> float:
+    # a cheap upper estimate of the largest eigenvalue of a lumped-mass pencil
+    dM = M.diagonal()
+    massive = dM > 0
+    if not massive.any():
+        return float(np.abs(K.diagonal()).max(initial=1.0))
+    return float(np.max(K.diagonal()[massive] / dM[massive]))
+
+
+def _check_subdomain_modes(
+    subdomain_modes: Sequence[SubdomainModes],
+    partition: Partition,
+    is_s: np.ndarray,
+    n_modes: Sequence[int] | None,
+) -> list[SubdomainModes]:
+    """Check precomputed fixed-interface modes against the partition and retained set."""
+    subs = list(subdomain_modes)
+    if len(subs) != partition.n_subdomains:
+        raise ModelError(
+            f"{len(subs)} sets of subdomain modes given for {partition.n_subdomains} subdomains"
+        )
+    for i, sm in enumerate(subs):
+        d = partition.dofs(i)
+        if not (np.array_equal(sm.o, d[~is_s[d]]) and np.array_equal(sm.s, d[is_s[d]])):
+            raise ModelError(f"the precomputed modes of subdomain {i} are for other DOF sets")
+    if n_modes is not None and [int(n) for n in n_modes] != [sm.n_q for sm in subs]:
+        raise ModelError("n_modes does not match the precomputed subdomain modes")
+    return subs
 
 
 def literal_matrices(
@@ -395,12 +495,13 @@ def literal_basis(
     return np.linalg.solve(np.eye(model.n_dof) - L["Psi"], L["Ttilde"])
 
 
-def _congruence(A: sp.spmatrix, T: np.ndarray, block: int = 256) -> np.ndarray:
-    """``T' A T`` in column blocks, so no second N x N_r array is held."""
+def _congruence(A: sp.spmatrix, T: np.ndarray, block: int = 16384) -> np.ndarray:
+    """``T' A T`` summed over row blocks, so no second N x N_r array is ever held."""
+    A = sp.csr_matrix(A)
     n = T.shape[1]
-    out = np.empty((n, n))
-    for j in range(0, n, block):
-        out[:, j : j + block] = T.T @ (A @ T[:, j : j + block])
+    out = np.zeros((n, n))
+    for i in range(0, A.shape[0], block):
+        out += T[i : i + block].T @ (A[i : i + block] @ T)
     return 0.5 * (out + out.T)
 
 
@@ -434,6 +535,10 @@ class ReducedModel:
         DOF of the full model.
     info : dict
         Settings and timings.
+    ss : tuple of ndarray, optional
+        ``(A, B, C, D)`` of a ROM that exists only in first-order form (balanced
+        truncation); then ``Phi``, ``K_red``, ``M_red``, ``T`` are None and
+        `state_space` returns it.
     """
 
     method: str
@@ -450,10 +555,13 @@ class ReducedModel:
     labels: tuple[str, ...]
     n_full: int
     info: dict = field(default_factory=dict)
+    ss: tuple | None = None
 
     @property
     def n_r(self) -> int:
-        """Reduced dimension N_r."""
+        """Reduced dimension N_r (half the number of states of a first-order ROM)."""
+        if self.ss is not None:
+            return self.ss[0].shape[0] // 2
         return self.omega2.size
 
     @property
@@ -485,8 +593,11 @@ class ReducedModel:
         -------
         A, B, C, D : ndarray
             ``A = [[0, I], [-Omega*, -2 xi Omega*^(1/2)]]``, ``B = [0; Phi*'T'B0]``,
-            ``C = [S1 T Phi*, S2 T Phi*]``, ``D = 0``.
+            ``C = [S1 T Phi*, S2 T Phi*]``, ``D = 0``. A first-order ROM returns its
+            ``ss`` (its damping is built in; ``xi`` is then ignored).
         """
+        if self.ss is not None:
+            return self.ss
         n = self.n_r
         xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
         w = np.sqrt(np.clip(self.omega2, 0, None))
@@ -637,8 +748,18 @@ def reduce(
     else:
         from . import rivals
 
+        if method in rivals.MODELS:  # first-order only (balanced truncation): no basis
+            return rivals.MODELS[method](
+                model,
+                partition=partition,
+                n_modes=n_modes,
+                retained=retained,
+                solver=solver,
+                executor=executor,
+                **options,
+            )
         if method not in rivals.BASES:
-            known = ", ".join(["partitioned", *sorted(rivals.BASES)])
+            known = ", ".join(["partitioned", *sorted(rivals.BASES), *sorted(rivals.MODELS)])
             raise ModelError(f"unknown reduction method {method!r}; known: {known}")
         basis = rivals.BASES[method](
             model,

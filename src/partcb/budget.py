@@ -1,0 +1,409 @@
+"""Mode budget: how many fixed-interface modes (Eq. 5) each subdomain keeps.
+
+Three rules, each returning a `ModeBudget` that says which rule chose what:
+
+- `budget_explicit`: the designer gives ``n_iq`` per subdomain (the paper's way:
+  ``n_1q = 10, n_2q = 20``);
+- `budget_total`: a total number of modes, spread over the subdomains by frequency:
+  the globally lowest ``total`` fixed-interface eigenvalues are kept, i.e. every
+  subdomain is cut at one common frequency;
+- `budget_band`: every fixed-interface mode below ``factor * f_max`` (the usual
+  Craig-Bampton rule), with an optional total cap.
+
+The automatic rules solve the subdomain eigenproblems; the modes they keep are
+returned in `ModeBudget.modes` so that `partcb.reduction.partitioned_basis`
+(``subdomain_modes=``) does not solve them again.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
+from dataclasses import dataclass
+
+import numpy as np
+
+from .model import ModelError, StructuralModel
+from .partition import Partition
+from .reduction import SubdomainModes, _subdomain_eig
+
+__all__ = [
+    "DEFAULT_FMAX_FACTOR",
+    "ModeBudget",
+    "budget_explicit",
+    "budget_total",
+    "budget_band",
+    "format_budget",
+]
+
+#: Default ``factor`` of the band rule: keep fixed-interface modes below 1.5 x f_max.
+#: Craig-Bampton practice keeps component modes up to 1.5-2 times the highest frequency
+#: of interest, because coupling the components lowers the frequencies and the modes
+#: just above the band still shape the response inside it. The partitioned basis adds
+#: the static (constraint-mode) response of every retained DOF exactly, which covers
+#: the residual flexibility of the truncated modes at low frequency, so the lower end
+#: of the range is enough; raise it (``--fmax-factor 2``) for accuracy close to f_max.
+DEFAULT_FMAX_FACTOR = 1.5
+
+
+@dataclass(frozen=True, eq=False)
+class ModeBudget:
+    """The chosen mode counts and why.
+
+    Attributes
+    ----------
+    n_modes : tuple of int
+        ``n_iq`` per subdomain.
+    rule : str
+        ``"explicit"``, ``"total"`` or ``"band"``.
+    cutoff_hz : float or None
+        The frequency the subdomains were cut at: ``factor * fmax_hz`` for the band
+        rule (or lower, where the cap bit), the highest kept fixed-interface frequency
+        for the total rule; None for explicit counts.
+    fmax_hz, factor : float or None
+        The band rule's ``f_max`` and factor.
+    requested : int or None
+        The total asked for (total rule) or the cap (band rule).
+    capped : bool
+        True if the band rule's cap removed modes below ``factor * f_max``.
+    n_ordinary : tuple of int
+        Ordinary DOF of each subdomain (the most modes it can keep).
+    modes : tuple of SubdomainModes or None
+        The kept fixed-interface modes (automatic rules), ready for
+        ``partitioned_basis(..., subdomain_modes=budget.modes)``.
+    """
+
+    n_modes: tuple[int, ...]
+    rule: str
+    cutoff_hz: float | None = None
+    fmax_hz: float | None = None
+    factor: float | None = None
+    requested: int | None = None
+    capped: bool = False
+    n_ordinary: tuple[int, ...] = ()
+    modes: tuple[SubdomainModes, ...] | None = None
+
+    @property
+    def total(self) -> int:
+        """Total number of fixed-interface modes kept."""
+        return int(sum(self.n_modes))
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable summary (no eigenvectors)."""
+        return {
+            "rule": self.rule,
+            "n_modes": list(self.n_modes),
+            "total": self.total,
+            "cutoff_hz": self.cutoff_hz,
+            "fmax_hz": self.fmax_hz,
+            "factor": self.factor,
+            "requested": self.requested,
+            "capped": self.capped,
+        }
+
+
+def _blocks(model: StructuralModel, partition: Partition, retained: np.ndarray):
+    """Ordinary and retained DOF of every subdomain, as `fixed_interface_modes` splits them."""
+    if partition.n_dof != model.n_dof:
+        raise ModelError(
+            f"the partition covers {partition.n_dof} DOF but the model has {model.n_dof}"
+        )
+    is_s = np.zeros(model.n_dof, dtype=bool)
+    is_s[np.asarray(retained, dtype=np.int64)] = True
+    out = []
+    for i in range(partition.n_subdomains):
+        d = partition.dofs(i)
+        out.append((d[~is_s[d]], d[is_s[d]]))
+    return out
+
+
+def budget_explicit(
+    model: StructuralModel, partition: Partition, retained: np.ndarray, n_modes: Sequence[int]
+) -> ModeBudget:
+    """Mode counts given per subdomain (checked against the ordinary DOF available).
+
+    Parameters
+    ----------
+    model : StructuralModel
+    partition : Partition
+    retained : ndarray of int
+        Retained DOF ``d^s``.
+    n_modes : sequence of int
+        ``n_iq`` for each subdomain.
+
+    Returns
+    -------
+    ModeBudget
+        ``rule="explicit"``, no eigen data (`partitioned_basis` computes it).
+    """
+    blocks = _blocks(model, partition, retained)
+    n_modes = tuple(int(n) for n in n_modes)
+    if len(n_modes) != len(blocks):
+        raise ModelError(f"{len(n_modes)} mode counts given for {len(blocks)} subdomains")
+    for i, (n, (o, _)) in enumerate(zip(n_modes, blocks, strict=True)):
+        if n < 0 or n > o.size:
+            raise ModelError(f"subdomain {i} has {o.size} ordinary DOF; cannot keep {n} modes")
+    return ModeBudget(n_modes, "explicit", n_ordinary=tuple(o.size for o, _ in blocks))
+
+
+class _Eig:
+    """Lowest fixed-interface modes of every subdomain, computed on demand and grown."""
+
+    def __init__(self, model, blocks, solver, executor, progress):
+        self.model, self.blocks = model, blocks
+        self.solver, self.executor, self.progress = solver, executor, progress
+        self.n_o = [o.size for o, _ in blocks]
+        self.res: list[tuple[np.ndarray, np.ndarray]] = [
+            (np.zeros(0), np.zeros((n, 0))) for n in self.n_o
+        ]
+
+    def ensure(self, counts: Sequence[int]) -> None:
+        """Make sure subdomain i has at least ``counts[i]`` modes (capped by its size)."""
+        todo = [
+            (i, min(int(k), self.n_o[i]))
+            for i, k in enumerate(counts)
+            if min(int(k), self.n_o[i]) > self.res[i][0].size
+        ]
+        if not todo:
+            return
+        K, M = self.model.K, self.model.M
+        args = [
+            (K[self.blocks[i][0]][:, self.blocks[i][0]], M[self.blocks[i][0]][:, self.blocks[i][0]])
+            for i, _ in todo
+        ]
+        if self.executor is None:
+            it = (
+                _subdomain_eig(Ki, Mi, k, self.solver, 0.0)
+                for (Ki, Mi), (_, k) in zip(args, todo, strict=True)
+            )
+            if self.progress is not None:
+                it = self.progress(it, total=len(todo), desc="subdomain modes")
+            results = list(it)
+        else:
+            results = list(
+                self.executor.map(
+                    _subdomain_eig,
+                    [a[0] for a in args],
+                    [a[1] for a in args],
+                    [k for _, k in todo],
+                    [self.solver] * len(todo),
+                    [0.0] * len(todo),
+                )
+            )
+        for (i, _), r in zip(todo, results, strict=True):
+            self.res[i] = r
+
+    def modes(self, n_modes: Sequence[int]) -> tuple[SubdomainModes, ...]:
+        out = []
+        for i, n in enumerate(n_modes):
+            w, V = self.res[i]
+            o, s = self.blocks[i]
+            out.append(SubdomainModes(i, o, s, w[:n].copy(), V[:, :n].copy()))
+        return tuple(out)
+
+
+def _dense_first(n_o: Sequence[int], guess: Sequence[int]) -> list[int]:
+    # small subdomains are solved densely anyway: take all their modes at once
+    from .solvers import DENSE_EIG_MAX
+
+    return [n if n <= DENSE_EIG_MAX else min(n, g) for n, g in zip(n_o, guess, strict=True)]
+
+
+def _lowest(res: Sequence[tuple[np.ndarray, np.ndarray]], total: int):
+    """Count per subdomain of the globally lowest ``total`` computed eigenvalues.
+
+    Ties are broken by subdomain index, so the choice is deterministic.
+    """
+    w = np.concatenate([r[0] for r in res])
+    sub = np.concatenate([np.full(r[0].size, i) for i, r in enumerate(res)])
+    order = np.lexsort((sub, w))[:total]
+    return np.bincount(sub[order], minlength=len(res)), (w[order].max() if total else None)
+
+
+def _hz(omega2: float | None) -> float | None:
+    if omega2 is None:
+        return None
+    return float(np.sqrt(max(omega2, 0.0)) / (2 * np.pi))
+
+
+def budget_total(
+    model: StructuralModel,
+    partition: Partition,
+    retained: np.ndarray,
+    total: int,
+    *,
+    solver: str = "auto",
+    executor: Executor | None = None,
+    progress: Callable | None = None,
+) -> ModeBudget:
+    """Spread ``total`` fixed-interface modes over the subdomains by frequency.
+
+    Keeps the ``total`` lowest eigenvalues of Eq. (5) over all subdomains together,
+    so every subdomain is cut at one common frequency. Each subdomain's lowest modes
+    are computed with some margin and the computation is grown (doubled) for any
+    subdomain all of whose computed modes were kept, until the choice is exact.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    partition : Partition
+    retained : ndarray of int
+        Retained DOF (clamped in the subdomain problems).
+    total : int
+        Total number of modes ``sum_i n_iq``.
+    solver : str
+        Factorization back end.
+    executor : Executor, optional
+        Runs the subdomain eigen-solves in parallel.
+    progress : callable, optional
+        ``tqdm``-like wrapper of the serial subdomain loop.
+
+    Returns
+    -------
+    ModeBudget
+        ``rule="total"``, ``cutoff_hz`` the highest kept frequency, with the modes.
+    """
+    total = int(total)
+    blocks = _blocks(model, partition, retained)
+    n_o = [o.size for o, _ in blocks]
+    if total < 0:
+        raise ModelError(f"the number of modes must be non-negative, got {total}")
+    if total > sum(n_o):
+        raise ModelError(
+            f"cannot keep {total} modes: the subdomains have {sum(n_o)} ordinary DOF in all "
+            f"({', '.join(map(str, n_o))})"
+        )
+    eig = _Eig(model, blocks, solver, executor, progress)
+    share = math.ceil(1.5 * total / len(blocks)) + 2
+    k = _dense_first(n_o, [min(share, total) for _ in n_o])
+    while True:
+        eig.ensure(k)
+        counts, wcut = _lowest(eig.res, total)
+        have = [r[0].size for r in eig.res]
+        # all computed modes of a subdomain kept: its next one might be below the cut too
+        grow = [i for i in range(len(k)) if counts[i] == have[i] and have[i] < min(n_o[i], total)]
+        if not grow:
+            break
+        for i in grow:
+            k[i] = min(n_o[i], max(2 * have[i], have[i] + 4), total)
+    n_modes = tuple(int(c) for c in counts)
+    return ModeBudget(
+        n_modes,
+        "total",
+        cutoff_hz=_hz(wcut),
+        requested=total,
+        n_ordinary=tuple(n_o),
+        modes=eig.modes(n_modes),
+    )
+
+
+def budget_band(
+    model: StructuralModel,
+    partition: Partition,
+    retained: np.ndarray,
+    fmax_hz: float,
+    *,
+    factor: float = DEFAULT_FMAX_FACTOR,
+    max_modes: int | None = None,
+    solver: str = "auto",
+    executor: Executor | None = None,
+    progress: Callable | None = None,
+) -> ModeBudget:
+    """Keep every fixed-interface mode below ``factor * fmax_hz`` (Craig-Bampton rule).
+
+    Parameters
+    ----------
+    model : StructuralModel
+    partition : Partition
+    retained : ndarray of int
+        Retained DOF (clamped in the subdomain problems).
+    fmax_hz : float
+        Highest frequency of interest [Hz].
+    factor : float
+        Cut-off over ``fmax_hz`` (default `DEFAULT_FMAX_FACTOR`, see its note).
+    max_modes : int, optional
+        Cap on the total; where it bites, the globally lowest ``max_modes`` modes
+        below the cut are kept (``capped=True``, ``cutoff_hz`` lowered accordingly).
+    solver : str
+        Factorization back end.
+    executor : Executor, optional
+        Runs the subdomain eigen-solves in parallel.
+    progress : callable, optional
+        ``tqdm``-like wrapper of the serial subdomain loop.
+
+    Returns
+    -------
+    ModeBudget
+        ``rule="band"`` with the modes.
+    """
+    fmax_hz, factor = float(fmax_hz), float(factor)
+    if not (np.isfinite(fmax_hz) and fmax_hz > 0):
+        raise ModelError(f"fmax must be a positive frequency in Hz, got {fmax_hz}")
+    if not (np.isfinite(factor) and factor > 0):
+        raise ModelError(f"the cut-off factor must be positive, got {factor}")
+    if max_modes is not None and int(max_modes) < 0:
+        raise ModelError(f"max_modes must be non-negative, got {max_modes}")
+    cut_hz = factor * fmax_hz
+    w_cut = (2 * np.pi * cut_hz) ** 2
+    blocks = _blocks(model, partition, retained)
+    n_o = [o.size for o, _ in blocks]
+    limit = [n if max_modes is None else min(n, int(max_modes)) for n in n_o]
+    eig = _Eig(model, blocks, solver, executor, progress)
+    k = _dense_first(n_o, [min(8, lim) for lim in limit])
+    while True:
+        eig.ensure(k)
+        # a subdomain needs more modes if all those computed lie below the cut
+        grow = []
+        for i, (w, _) in enumerate(eig.res):
+            if w.size < limit[i] and (w.size == 0 or w[-1] < w_cut):
+                grow.append(i)
+        if not grow:
+            break
+        for i in grow:
+            k[i] = min(limit[i], max(2 * eig.res[i][0].size, 8))
+    below = [int(np.count_nonzero(r[0] < w_cut)) for r in eig.res]
+    capped = max_modes is not None and sum(below) > int(max_modes)
+    if capped:
+        trimmed = [(r[0][:b], r[1]) for r, b in zip(eig.res, below, strict=True)]
+        counts, w_hi = _lowest(trimmed, int(max_modes))
+        n_modes = tuple(int(c) for c in counts)
+        cutoff = _hz(w_hi)
+    else:
+        n_modes = tuple(below)
+        cutoff = cut_hz
+    return ModeBudget(
+        n_modes,
+        "band",
+        cutoff_hz=cutoff,
+        fmax_hz=fmax_hz,
+        factor=factor,
+        requested=None if max_modes is None else int(max_modes),
+        capped=bool(capped),
+        n_ordinary=tuple(n_o),
+        modes=eig.modes(n_modes),
+    )
+
+
+def format_budget(budget: ModeBudget) -> str:
+    """One or two lines saying which rule chose which modes (for the CLI report)."""
+    counts = ", ".join(map(str, budget.n_modes))
+    if budget.rule == "explicit":
+        head = f"mode budget (explicit): n_iq = {counts} (total {budget.total})"
+    elif budget.rule == "total":
+        head = (
+            f"mode budget (total {budget.requested}, lowest fixed-interface modes over all "
+            f"subdomains, common cut-off {budget.cutoff_hz:.4g} Hz): n_iq = {counts}"
+        )
+    else:
+        head = (
+            f"mode budget (band: fixed-interface modes below {budget.factor:g} x "
+            f"{budget.fmax_hz:g} Hz = {budget.factor * budget.fmax_hz:.4g} Hz): n_iq = {counts} "
+            f"(total {budget.total})"
+        )
+        if budget.capped:
+            head += (
+                f"\n  capped at --max-modes {budget.requested}: cut lowered to "
+                f"{budget.cutoff_hz:.4g} Hz"
+            )
+    return head

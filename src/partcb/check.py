@@ -1,0 +1,519 @@
+"""Evidence that a reduced model is faithful to the full one.
+
+`check_rom` compares a reduced model (a `partcb.reduction.ReducedModel` or a ROM file
+read by `partcb.io.load_rom`) with the full model it came from:
+
+- the lowest ``k`` natural frequencies, reduced vs full (the full ones by a sparse
+  shift-invert eigen-solve, skipped above `FULL_EIG_MAX` DOF);
+- the MAC of the full modes against the expanded reduced modes ``T Phi*`` (mass
+  weighted), and a subspace MAC that is meaningful for repeated frequencies;
+- Ritz residuals ``||K phi - omega^2 M phi|| / ||K phi||`` of the expanded modes
+  (cheap: one product with K and M per mode; needs ``T``);
+- the actuator -> sensor frequency response, full (sparse solves of
+  ``K - omega^2 M``) vs reduced (the modal form of Eq. 18), sampled over a band.
+
+Results are a frozen `CheckReport` with `CheckReport.to_markdown` and
+`CheckReport.to_dict`; `plot_frf` and `plot_mac` draw it (matplotlib imported
+lazily), `write_check` writes all of it to a folder.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from .model import ModelError, StructuralModel
+from .response import ModalSystem, frf_full, frf_modal, mac
+from .solvers import SingularMatrixError, fix_signs, lowest_modes
+
+__all__ = [
+    "FULL_EIG_MAX",
+    "CLUSTER_RTOL",
+    "CheckReport",
+    "check_rom",
+    "default_io",
+    "plot_frf",
+    "plot_mac",
+    "write_check",
+]
+
+#: Above this many DOF the full eigen-solve of the check is skipped (with a notice): a
+#: shift-invert Lanczos solve of a few modes needs one sparse factorization of K, which
+#: at 2e5 DOF of a 3-D structure takes minutes and gigabytes.
+FULL_EIG_MAX = 200_000
+
+#: Full modes whose eigenvalues lie within this relative distance form a cluster; the
+#: subspace MAC of a reduced mode sums its MAC over the cluster (repeated or nearly
+#: repeated frequencies make single-mode MAC arbitrary).
+CLUSTER_RTOL = 1e-2
+
+#: An eigenvalue ``omega^2`` below this fraction of the largest reduced one is rigid-body.
+RIGID_RTOL = 1e-8
+
+
+@dataclass(frozen=True, eq=False)
+class CheckReport:
+    """What `check_rom` found.
+
+    Attributes
+    ----------
+    k : int
+        Number of modes compared.
+    n_full, n_r : int
+        DOF of the full and the reduced model.
+    freq_rom_hz : ndarray, shape (k,)
+        Lowest reduced natural frequencies [Hz].
+    freq_full_hz : ndarray, shape (k,) or None
+        Lowest full natural frequencies [Hz] (None if the full solve was skipped).
+    freq_rel_err : ndarray, shape (k,) or None
+        ``(f_rom - f_full) / f_full``; NaN for rigid-body modes.
+    rigid : ndarray of bool, shape (k,)
+        Which of the lowest reduced modes are rigid-body (``omega^2 ~ 0``).
+    mac : ndarray, shape (k, k) or None
+        MAC of full mode i (rows) against expanded reduced mode j (columns).
+    mac_diag : ndarray, shape (k,) or None
+        ``mac[j, j]``.
+    mac_subspace : ndarray, shape (k,) or None
+        Sum of ``mac[i, j]`` over the full modes i in the frequency cluster of mode j
+        (`CLUSTER_RTOL`; all rigid-body modes form one cluster): the squared cosine of
+        the angle between the reduced mode and the full modes it should lie among.
+    residuals : ndarray, shape (k,) or None
+        ``||K phi - omega^2 M phi|| / ||K phi||`` of ``phi = T Phi*_j``; for rigid-body
+        modes ``||K phi|| / (omega^2_max ||M phi||)`` instead.
+    freq_hz : ndarray, shape (n_freq,)
+        Frequencies of the FRF samples [Hz].
+    H_full, H_rom : ndarray, shape (n_freq, q, p), complex, or None
+        Undamped actuator -> sensor frequency responses.
+    frf_rel_err : ndarray, shape (n_freq,) or None
+        ``||H_rom - H_full||_F / ||H_full||_F`` at each sample.
+    frf_low_hz : float or None
+        Upper end of the "low-frequency" range: half the first elastic frequency.
+    notices : tuple of str
+        What was skipped and why.
+    """
+
+    k: int
+    n_full: int
+    n_r: int
+    freq_rom_hz: np.ndarray
+    freq_full_hz: np.ndarray | None
+    freq_rel_err: np.ndarray | None
+    rigid: np.ndarray
+    mac: np.ndarray | None
+    mac_diag: np.ndarray | None
+    mac_subspace: np.ndarray | None
+    residuals: np.ndarray | None
+    freq_hz: np.ndarray
+    H_full: np.ndarray | None
+    H_rom: np.ndarray | None
+    frf_rel_err: np.ndarray | None
+    frf_low_hz: float | None
+    notices: tuple[str, ...] = ()
+
+    @property
+    def frf_err_low(self) -> float | None:
+        """Largest FRF relative error below `frf_low_hz` (static-correction region)."""
+        if self.frf_rel_err is None or self.frf_low_hz is None:
+            return None
+        sel = self.freq_hz <= self.frf_low_hz
+        return float(self.frf_rel_err[sel].max()) if sel.any() else None
+
+    @property
+    def frf_err_median(self) -> float | None:
+        """Median FRF relative error over the band."""
+        return None if self.frf_rel_err is None else float(np.median(self.frf_rel_err))
+
+    @property
+    def frf_err_max(self) -> float | None:
+        """Largest FRF relative error over the band (peaks near resonances)."""
+        return None if self.frf_rel_err is None else float(self.frf_rel_err.max())
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable summary (FRFs as relative errors, not complex arrays)."""
+
+        def lst(a):
+            return None if a is None else np.asarray(a).tolist()
+
+        return {
+            "k": self.k,
+            "n_full": self.n_full,
+            "n_r": self.n_r,
+            "freq_rom_hz": lst(self.freq_rom_hz),
+            "freq_full_hz": lst(self.freq_full_hz),
+            "freq_rel_err": [None if not np.isfinite(e) else float(e) for e in self.freq_rel_err]
+            if self.freq_rel_err is not None
+            else None,
+            "rigid": lst(self.rigid),
+            "mac_diag": lst(self.mac_diag),
+            "mac_subspace": lst(self.mac_subspace),
+            "residuals": lst(self.residuals),
+            "frf_hz": lst(self.freq_hz),
+            "frf_rel_err": lst(self.frf_rel_err),
+            "frf_low_hz": self.frf_low_hz,
+            "frf_err_low": self.frf_err_low,
+            "frf_err_median": self.frf_err_median,
+            "frf_err_max": self.frf_err_max,
+            "notices": list(self.notices),
+        }
+
+    def to_markdown(self) -> str:
+        """The report as a markdown table plus a few summary lines."""
+        out = [
+            f"# ROM check: N = {self.n_full} -> N_r = {self.n_r}, lowest {self.k} modes",
+            "",
+        ]
+        out += [f"> {n}" for n in self.notices]
+        if self.notices:
+            out.append("")
+        head = "| mode | f_full [Hz] | f_rom [Hz] | rel. error | MAC | subspace MAC | residual |"
+        out += [head, "|---:|---:|---:|---:|---:|---:|---:|"]
+
+        def f(a, j, fmt):
+            if a is None or not np.isfinite(a[j]):
+                return "-"
+            return format(a[j], fmt)
+
+        for j in range(self.k):
+            tag = " (rigid)" if self.rigid[j] else ""
+            out.append(
+                f"| {j + 1}{tag} | {f(self.freq_full_hz, j, '.6g')} | "
+                f"{f(self.freq_rom_hz, j, '.6g')} | {f(self.freq_rel_err, j, '.2e')} | "
+                f"{f(self.mac_diag, j, '.4f')} | {f(self.mac_subspace, j, '.4f')} | "
+                f"{f(self.residuals, j, '.2e')} |"
+            )
+        out.append("")
+        if self.frf_rel_err is not None:
+            lo = self.frf_err_low
+            out.append(
+                f"FRF (undamped, {self.freq_hz.size} samples, {self.freq_hz[0]:.4g}-"
+                f"{self.freq_hz[-1]:.4g} Hz): relative error median {self.frf_err_median:.2e}, "
+                f"max {self.frf_err_max:.2e}"
+                + (f", below {self.frf_low_hz:.4g} Hz max {lo:.2e}" if lo is not None else "")
+            )
+        return "\n".join(out) + "\n"
+
+
+def _rom_view(rom):
+    """``(omega2, Phi, T, B_red, S1_red, S2_red, retained)`` of a ReducedModel or RomFile."""
+    omega2 = np.asarray(rom.omega2 if hasattr(rom, "omega2") else rom.eigenvalues)
+    Phi = getattr(rom, "Phi", None)
+    if Phi is None:
+        w, Phi = sla.eigh(rom.K_red, rom.M_red)
+        Phi = fix_signs(Phi)
+    return (
+        omega2,
+        np.asarray(Phi),
+        getattr(rom, "T", None),
+        getattr(rom, "B_red", None),
+        getattr(rom, "S1_red", None),
+        getattr(rom, "S2_red", None),
+        np.asarray(rom.retained, dtype=np.int64),
+    )
+
+
+def default_io(model: StructuralModel, retained: np.ndarray) -> StructuralModel:
+    """Give a model without actuators or sensors unit ones at the retained DOF.
+
+    Where ``B0`` is missing it becomes ``[e_s1, e_s2, ...]`` (unit forces at the
+    retained DOF); where ``S1`` and ``S2`` are missing, ``S1 = B0'``-like rows
+    ``e_s'`` (displacements of the retained DOF). So a model given as a bare K, M
+    pair still has a non-empty input-output map for the state-space of Eq. (18).
+
+    Parameters
+    ----------
+    model : StructuralModel
+    retained : ndarray of int
+        Retained DOF.
+
+    Returns
+    -------
+    StructuralModel
+    """
+    retained = np.asarray(retained, dtype=np.int64)
+    n, r = model.n_dof, retained.size
+    changes = {}
+    if model.B0 is None and r:
+        changes["B0"] = sp.csr_matrix((np.ones(r), (retained, np.arange(r))), shape=(n, r))
+    if model.S1 is None and r:
+        changes["S1"] = sp.csr_matrix((np.ones(r), (np.arange(r), retained)), shape=(r, n))
+    return model.with_(**changes) if changes else model
+
+
+def _off_resonance(w: np.ndarray, res: np.ndarray, rel: float = 5e-3) -> np.ndarray:
+    # an undamped FRF is infinite at a resonance: move samples that come too close
+    res = np.sort(res[res > 0])
+    if res.size == 0:
+        return w
+    w = w.copy()
+    for _ in range(3):
+        idx = np.clip(np.searchsorted(res, w), 1, res.size) - 1
+        for cand in (idx, np.minimum(idx + 1, res.size - 1)):
+            r = res[cand]
+            close = np.abs(w - r) < rel * r
+            w[close] = np.where(w[close] < r[close], r[close] * (1 - rel), r[close] * (1 + rel))
+    return w
+
+
+def check_rom(
+    model: StructuralModel,
+    rom,
+    *,
+    k: int = 10,
+    n_freq: int = 200,
+    band_hz: tuple[float, float] | None = None,
+    full: bool = True,
+    solver: str = "auto",
+    progress: Callable | None = None,
+) -> CheckReport:
+    """Compare a reduced model with the full model it was made from.
+
+    Parameters
+    ----------
+    model : StructuralModel
+        The full model (with the B0/S1/S2 the ROM was made with; a bare K, M model
+        gets unit inputs/outputs at the ROM's retained DOF, see `default_io`).
+    rom : ReducedModel or RomFile
+        The reduced model. MAC and residuals need its basis ``T``.
+    k : int
+        Number of lowest modes to compare.
+    n_freq : int
+        FRF samples.
+    band_hz : (float, float), optional
+        FRF band [Hz]; default 0 to 1.5 x the k-th reduced frequency (from a small
+        positive frequency if there are rigid-body modes).
+    full : bool
+        Solve the full eigenproblem (skipped anyway above `FULL_EIG_MAX` DOF).
+    solver : str
+        Factorization back end of the full eigen-solve.
+    progress : callable, optional
+        ``tqdm``-like wrapper of the FRF frequency loop.
+
+    Returns
+    -------
+    CheckReport
+
+    Notes
+    -----
+    Both FRFs are undamped (``C`` and the modal ``xi`` are ignored) so that the
+    comparison measures the basis alone; sample frequencies are moved off the
+    resonances of both models by 0.5 %. The low-frequency error (below half the first
+    elastic frequency) is where a missing static correction or a wrong ``T'B0`` shows.
+    """
+    omega2, Phi, T, B_red, S1_red, S2_red, retained = _rom_view(rom)
+    n_r = omega2.size
+    n_full = int(getattr(rom, "n_full", model.n_dof))
+    if n_full != model.n_dof or (T is not None and T.shape[0] != model.n_dof):
+        raise ModelError(
+            f"the ROM was made from a model with {n_full} DOF, this model has {model.n_dof}"
+        )
+    k = int(min(k, n_r))
+    notices: list[str] = []
+    w2max = float(np.max(np.abs(omega2))) if n_r else 1.0
+    rigid = np.abs(omega2[:k]) <= RIGID_RTOL * w2max
+    f_rom = np.sqrt(np.clip(omega2, 0, None)) / (2 * np.pi)
+
+    # full modes
+    w_full = Phi_full = None
+    if full and model.n_dof > FULL_EIG_MAX:
+        notices.append(
+            f"full eigen-solve skipped: {model.n_dof} DOF > {FULL_EIG_MAX} (FULL_EIG_MAX)"
+        )
+    elif full and k:
+        from .reduction import _mass_shift
+
+        shift = -_mass_shift(model.K, model.M) if rigid.any() else 0.0
+        try:
+            w_full, Phi_full = lowest_modes(model.K, model.M, k, solver=solver, shift=shift)
+        except SingularMatrixError:
+            shift = -_mass_shift(model.K, model.M)
+            w_full, Phi_full = lowest_modes(model.K, model.M, k, solver=solver, shift=shift)
+    elif not full:
+        notices.append("full eigen-solve not asked for (full=False)")
+
+    f_full = rel = None
+    if w_full is not None:
+        f_full = np.sqrt(np.clip(w_full, 0, None)) / (2 * np.pi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = np.where(
+                rigid | (np.abs(w_full) <= RIGID_RTOL * w2max),
+                np.nan,
+                (f_rom[:k] - f_full) / f_full,
+            )
+
+    # MAC and residuals need the expanded modes
+    M_ = mac_diag = mac_sub = resid = None
+    if T is None:
+        notices.append(
+            "the ROM has no basis T (save it with --save-T): MAC and Ritz residuals skipped"
+        )
+    elif k:
+        X = np.asarray(T) @ Phi[:, :k]
+        KX, MX = model.K @ X, model.M @ X
+        r = np.linalg.norm(KX - MX * omega2[:k], axis=0)
+        nk = np.linalg.norm(KX, axis=0)
+        nm = np.linalg.norm(MX, axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            resid = np.where(rigid, nk / (w2max * nm), r / nk)
+        if Phi_full is not None:
+            M_ = mac(Phi_full, X, model.M)
+            mac_diag = np.diag(M_).copy()
+            wf = w_full
+            rigid_f = np.abs(wf) <= RIGID_RTOL * w2max
+            mac_sub = np.empty(k)
+            for j in range(k):
+                if rigid_f[j]:
+                    members = rigid_f
+                else:
+                    members = ~rigid_f & (np.abs(wf - wf[j]) <= CLUSTER_RTOL * abs(wf[j]))
+                mac_sub[j] = M_[members, j].sum()
+
+    # FRF
+    io_model = default_io(model, retained)
+    freq_hz = np.zeros(0)
+    H_f = H_r = frf_err = None
+    low_hz = None
+    if B_red is None or S1_red is None or io_model.B0 is None or io_model.S1 is None:
+        notices.append("FRF skipped: the ROM or the model has no inputs/outputs")
+    elif B_red.shape[1] != io_model.n_inputs or S1_red.shape[0] != io_model.n_outputs:
+        notices.append(
+            f"FRF skipped: the ROM has {B_red.shape[1]} inputs and {S1_red.shape[0]} outputs, "
+            f"the model {io_model.n_inputs} and {io_model.n_outputs}"
+        )
+    elif n_r:
+        elastic = f_rom[np.abs(omega2) > RIGID_RTOL * w2max]
+        if band_hz is None:
+            top = f_rom[k - 1] if k and f_rom[k - 1] > 0 else f_rom.max(initial=0.0)
+            hi = 1.5 * top if top > 0 else 1.0
+            lo = hi / n_freq if rigid.any() or (omega2 <= RIGID_RTOL * w2max).any() else 0.0
+        else:
+            lo, hi = (float(b) for b in band_hz)
+            if not (0 <= lo < hi):
+                raise ModelError(f"the FRF band must satisfy 0 <= low < high, got {band_hz}")
+        res = [f_rom] + ([f_full] if f_full is not None else [])
+        freq_hz = _off_resonance(np.linspace(lo, hi, int(n_freq)), np.concatenate(res))
+        first = elastic if f_full is None else f_full[np.abs(w_full) > RIGID_RTOL * w2max]
+        low_hz = 0.5 * float(first[0]) if first.size else None
+        omega = 2 * np.pi * freq_hz
+        undamped = dataclasses.replace(io_model, C=None)
+        H_f = frf_full(undamped, omega, progress=progress)
+        sys = ModalSystem(omega2, Phi.T @ B_red, S1_red @ Phi, S2_red @ Phi)
+        H_r = frf_modal(sys, omega, 0.0)
+        num = np.linalg.norm((H_r - H_f).reshape(len(omega), -1), axis=1)
+        den = np.linalg.norm(H_f.reshape(len(omega), -1), axis=1)
+        frf_err = num / np.where(den > 0, den, 1.0)
+
+    return CheckReport(
+        k=k,
+        n_full=model.n_dof,
+        n_r=n_r,
+        freq_rom_hz=f_rom[:k],
+        freq_full_hz=f_full,
+        freq_rel_err=rel,
+        rigid=rigid,
+        mac=M_,
+        mac_diag=mac_diag,
+        mac_subspace=mac_sub,
+        residuals=resid,
+        freq_hz=freq_hz,
+        H_full=H_f,
+        H_rom=H_r,
+        frf_rel_err=frf_err,
+        frf_low_hz=low_hz,
+        notices=tuple(notices),
+    )
+
+
+def _new_axes(size):
+    # a bare Figure (no pyplot): no global state, no GUI backend needed
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=size).subplots()
+
+
+def plot_frf(report: CheckReport, ax=None, *, output: int = 0, input: int = 0):
+    """Overlay the full and reduced FRF magnitudes of one input -> output pair.
+
+    Parameters
+    ----------
+    report : CheckReport
+    ax : matplotlib Axes, optional
+        Where to draw (a new figure if None).
+    output, input : int
+        Which sensor and actuator.
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    if ax is None:
+        ax = _new_axes((7, 4))
+    if report.H_full is None:
+        ax.text(0.5, 0.5, "no FRF (see notices)", ha="center", transform=ax.transAxes)
+        return ax
+    f = report.freq_hz
+    ax.semilogy(f, np.abs(report.H_full[:, output, input]), "k-", lw=1.5, label="full")
+    ax.semilogy(f, np.abs(report.H_rom[:, output, input]), "r--", lw=1.0, label="reduced")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(f"|H| (output {output}, input {input})")
+    ax.set_title(f"FRF, undamped: N = {report.n_full} vs N_r = {report.n_r}")
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    return ax
+
+
+def plot_mac(report: CheckReport, ax=None):
+    """Draw the MAC matrix (full modes vs expanded reduced modes) as an image.
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    if ax is None:
+        ax = _new_axes((5, 4.5))
+    if report.mac is None:
+        ax.text(0.5, 0.5, "no MAC (see notices)", ha="center", transform=ax.transAxes)
+        return ax
+    k = report.mac.shape[0]
+    im = ax.imshow(
+        report.mac,
+        vmin=0,
+        vmax=1,
+        cmap="viridis",
+        origin="upper",
+        extent=(0.5, k + 0.5, k + 0.5, 0.5),
+    )
+    ax.set_xlabel("reduced mode")
+    ax.set_ylabel("full mode")
+    ax.set_title("MAC")
+    ax.figure.colorbar(im, ax=ax)
+    return ax
+
+
+def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool = True):
+    """Write ``check.md``, ``check.json`` and (if ``plots``) ``frf.png``, ``mac.png``.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "check.md", out / "check.json"]
+    files[0].write_text(report.to_markdown(), encoding="utf-8")
+    files[1].write_text(json.dumps(report.to_dict(), indent=1), encoding="utf-8")
+    if plots:
+        for name, fn in (("frf.png", plot_frf), ("mac.png", plot_mac)):
+            ax = fn(report)
+            ax.figure.tight_layout()
+            ax.figure.savefig(out / name, dpi=120)
+            files.append(out / name)
+    return files

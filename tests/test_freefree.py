@@ -1,0 +1,213 @@
+"""Free-free structures (issue 3, item 4): singular K, singular K_oo, floating subdomains."""
+
+import numpy as np
+import pytest
+from _models import free_truss
+
+from partcb import solvers
+from partcb.budget import budget_total
+from partcb.cli import main
+from partcb.partition import Partition, metis_partition
+from partcb.reduction import FreeFreeError, partitioned_basis, project
+from partcb.response import mac
+from partcb.solvers import dense_modes
+
+
+@pytest.fixture(scope="module")
+def truss():
+    model = free_truss(10)
+    w, V = dense_modes(model.K.toarray(), model.M.toarray())
+    lab = {s: i for i, s in enumerate(model.labels)}
+    return model, w, V, lab
+
+
+def _dofs(lab, names):
+    return np.array(sorted(lab[n] for n in names))
+
+
+# statically determinate 3-2-1 support: restrains exactly the six rigid-body motions
+R321 = ["0:UX", "0:UY", "0:UZ", "1:UY", "1:UZ", "3:UZ"]
+# three translations of one node: the three rotations about it stay free
+R3 = ["0:UX", "0:UY", "0:UZ"]
+
+
+def _rom(model, retained, n_sub, n_q, **kw):
+    part = metis_partition(model, n_sub)
+    basis = partitioned_basis(model, part, [n_q] * n_sub, retained=retained, **kw)
+    return basis, project(model, basis, method="partitioned")
+
+
+def _check_rom(rom, w_full, V_full, model, *, rtol, mac_min, n_rigid=6):
+    w = rom.omega2
+    wmax = w.max()
+    nr = n_rigid
+    rigid = np.abs(w) < 1e-8 * wmax
+    assert rigid.sum() == nr  # exactly the rigid-body modes, to round-off
+    assert np.all(rigid[:nr])
+    assert np.abs(w[:nr]).max() < 1e-12 * wmax
+    # the rigid-body vectors span the full model's rigid-body space
+    X = rom.T @ rom.Phi[:, :nr]
+    K_el = np.linalg.norm(model.K @ (rom.T @ rom.Phi[:, nr : nr + 1]))
+    assert np.linalg.norm(model.K @ X) < 1e-9 * K_el
+    cover = mac(V_full[:, :nr], X, model.M).sum(axis=0)
+    assert cover.min() > 1 - 1e-9
+    # elastic modes against the full dense solve (subspace MAC: twin models repeat each
+    # frequency exactly, so single-mode MAC is arbitrary there)
+    el = slice(nr, nr + 6)
+    rel = (w[el] - w_full[el]) / w_full[el]
+    assert np.all(rel > -1e-10)  # Rayleigh-Ritz: reduced eigenvalues are upper bounds
+    assert rel.max() < rtol
+    M_ = mac(V_full[:, el], rom.T @ rom.Phi[:, el], model.M)
+    m = np.diag(M_) if n_rigid == 6 else M_.sum(axis=0)
+    assert m.min() > mac_min
+    return rel
+
+
+def test_full_reference_is_free_free(truss):
+    model, w, _, _ = truss
+    assert np.sum(np.abs(w) < 1e-8 * w.max()) == 6
+    assert w[6] > 1.0  # first elastic mode well separated
+
+
+def test_retained_restrain_rigid_motion(truss):
+    # K is singular but K_oo is not: the retained DOF hold the structure statically
+    model, w, V, lab = truss
+    basis, rom = _rom(model, _dofs(lab, R321), 2, 30)
+    assert basis.info["n_rigid_null"] == 0 and basis.info["shift"] == 0.0
+    rel = _check_rom(rom, w, V, model, rtol=1e-3, mac_min=0.999)
+    assert rel.max() < 1e-3
+
+
+def test_retained_leave_k_oo_singular(truss):
+    model, w, V, lab = truss
+    basis, rom = _rom(model, _dofs(lab, R3), 2, 30)
+    assert basis.info["n_rigid_null"] == 3  # the three rotations about node 0
+    assert basis.info["shift"] < 0
+    _check_rom(rom, w, V, model, rtol=1e-3, mac_min=0.999)
+
+
+def test_converges_as_modes_are_added(truss):
+    model, w, V, lab = truss
+    errs = []
+    for n_q in (10, 20, 40):
+        _, rom = _rom(model, _dofs(lab, R3), 2, n_q)
+        errs.append(np.max((rom.omega2[6:12] - w[6:12]) / w[6:12]))
+    assert errs[0] > errs[1] > errs[2]
+    # keeping every mode reproduces the full spectrum (with R3 the null-space vectors
+    # would come on top of a complete basis; with R321 T is square)
+    part = metis_partition(model, 2)
+    ret = _dofs(lab, R321)
+    n_o = [int(np.setdiff1d(part.dofs(i), ret).size) for i in range(2)]
+    basis = partitioned_basis(model, part, n_o, retained=ret)
+    rom = project(model, basis, method="partitioned")
+    assert rom.n_r == model.n_dof
+    np.testing.assert_allclose(rom.omega2[6:], w[6:], rtol=1e-8)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_floating_subdomain(truss, sparse, monkeypatch):
+    # one subdomain, three translations retained: k_1^o = K_oo is singular, its three
+    # zero-frequency fixed-interface modes duplicate the rigid-body null space of K_oo
+    model, w, V, lab = truss
+    if sparse:  # shift-invert Lanczos on the singular k_1^o (retry with a mass shift)
+        monkeypatch.setattr(solvers, "DENSE_EIG_MAX", 30)
+    ret = _dofs(lab, R3)
+    part = metis_partition(model, 1)
+    budget = budget_total(model, part, ret, 40)
+    np.testing.assert_allclose(budget.modes[0].omega2[:3], 0, atol=1e-8 * w.max())
+    basis = partitioned_basis(
+        model, part, budget.n_modes, retained=ret, subdomain_modes=budget.modes
+    )
+    assert basis.info["n_dropped_rigid"] == 3
+    assert basis.info["n_rigid_null"] == 3
+    # without dropping them the basis would carry three ~1e-15 columns (cond(M*) ~ 1e30)
+    assert np.linalg.cond(basis.T.T @ (model.M @ basis.T)) < 1e8
+    rom = project(model, basis, method="partitioned")
+    assert rom.n_r == 40 - 3 + 3 + 3
+    _check_rom(rom, w, V, model, rtol=5e-3, mac_min=0.98)
+
+
+@pytest.fixture(scope="module")
+def twin():
+    # two unconnected copies of the truss in one model: 12 rigid-body modes
+    model = free_truss(10, copies=2)
+    w, V = dense_modes(model.K.toarray(), model.M.toarray())
+    lab = {s: i for i, s in enumerate(model.labels)}
+    return model, w, V, lab
+
+
+@pytest.mark.parametrize(("support", "n_null"), [(R321, 6), (R3, 9)])
+def test_floating_subdomain_among_others(twin, support, n_null):
+    # subdomain 0 = copy A, held by the retained DOF (3-2-1: k_0^o regular; or a pin:
+    # three free rotations); subdomain 1 = copy B, no retained DOF: it floats (k_1^o
+    # singular, six zero modes). K_oo has 6 or 9 null vectors (more than the usual 6).
+    model, w, V, lab = twin
+    part = Partition((model.dof_nodes >= 40).astype(int))
+    ret = _dofs(lab, support)
+    budget = budget_total(model, part, ret, 60)
+    n_zero = [int(np.sum(sm.omega2 < 1e-8 * w.max())) for sm in budget.modes]
+    assert n_zero == [n_null - 6, 6]
+    basis = partitioned_basis(
+        model, part, budget.n_modes, retained=ret, subdomain_modes=budget.modes
+    )
+    assert basis.info["n_rigid_null"] == n_null
+    assert basis.info["n_dropped_rigid"] == n_null
+    rom = project(model, basis, method="partitioned")
+    _check_rom(rom, w, V, model, rtol=5e-3, mac_min=0.99, n_rigid=12)
+
+
+def test_error_mode_gives_clear_message(truss):
+    model, _, _, lab = truss
+    part = metis_partition(model, 2)
+    with pytest.raises(
+        FreeFreeError,
+        match="K_oo .* is singular: the retained DOF do not restrain every rigid-body motion",
+    ):
+        partitioned_basis(model, part, [5, 5], retained=_dofs(lab, R3), free_free="error")
+    # restraining retained DOF make K_oo regular: no error even in "error" mode
+    partitioned_basis(model, part, [5, 5], retained=_dofs(lab, R321), free_free="error")
+
+
+def test_cli_no_free_free(truss, tmp_path, capsys):
+    from partcb.io import save_model
+
+    model, _, _, _ = truss
+    save_model(model, tmp_path / "free.npz")
+    out = tmp_path / "rom.npz"
+    argv = [
+        "reduce",
+        "--model",
+        str(tmp_path / "free.npz"),
+        "--retain",
+        "0:UX,0:UY,0:UZ",
+        "--subdomains",
+        "2",
+        "--modes",
+        "20",
+        "--out",
+        str(out),
+        "-q",
+    ]
+    assert main([*argv, "--no-free-free"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("partcb reduce: error: K_oo")
+    assert not out.exists()
+    assert main(argv) == 0
+    assert out.exists()
+
+
+def test_shifted_solve_without_null_space_is_exact(truss):
+    # if the singularity test fires on a regular K_oo (a false alarm on a very soft
+    # structure), the shifted factor has no null space to deflate: the solve must still
+    # return K_oo^-1 R, not (K_oo + alpha M_oo)^-1 R
+    from partcb.reduction import _mass_shift, _solve_K_oo
+    from partcb.solvers import factorize
+
+    model, _, _, lab = truss
+    o = np.setdiff1d(np.arange(model.n_dof), _dofs(lab, R321))
+    K, M = model.K[o][:, o], model.M[o][:, o]
+    alpha = 10 * _mass_shift(K, M)
+    F = factorize(K + alpha * M, solver="splu")
+    R = np.random.default_rng(1).standard_normal((o.size, 3))
+    X = _solve_K_oo(F, K, M, np.zeros((o.size, 0)), -alpha, R)
+    np.testing.assert_allclose(X, np.linalg.solve(K.toarray(), R), rtol=1e-9, atol=1e-12)
