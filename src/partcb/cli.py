@@ -57,7 +57,11 @@ def _paper(p: argparse.ArgumentParser):
             **{k: v for k, v in geometry.items() if v != defaults[k]},
         )
         print(res["summary_table"])
-        print(f"\nwrote {args.out}/ (results.json, summary.md" + (", fig3-6 PNGs)" if not args.no_plots else ")"))
+        if "rivals_table" in res:
+            print("\nRival reductions at equal size (partcb compare paper):\n")
+            print(res["rivals_table"])
+        figs = ", ".join(res["figures"])
+        print(f"\nwrote {args.out}/: results.json, summary.md" + (f", {figs}" if figs else ""))
         return 0
 
     return run

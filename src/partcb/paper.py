@@ -378,8 +378,9 @@ def run_paper(
         except ImportError:  # rival methods not installed in this build
             compare_paper = None
         if compare_paper is not None:
-            rv = compare_paper(sizes=(4, 10, 34), out=None, plots=False)
+            rv = compare_paper(sizes=(4, 10, 34), out=None, plots=False, **truss_options)
             res["rivals"] = rv["runs"]
+            res["rivals_table"] = rv["table"]
             md += ["", "## Rival reductions at equal size", "", rv["table"]]
     figs = _figures(res, out, truss_options) if plots else []
     res["figures"] = figs

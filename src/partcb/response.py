@@ -231,7 +231,9 @@ def frf_full(model: StructuralModel, omega: np.ndarray, *, progress=None) -> np.
 
 
 def frf_modal(sys: ModalSystem, omega: np.ndarray, xi: float | np.ndarray = 0.0) -> np.ndarray:
-    """Frequency response of a modal system, ``(C1 + i w C2) diag(1/(w_j^2 - w^2 + 2i xi w_j w)) G``.
+    """Frequency response of a modal system.
+
+    ``H(w) = (C1 + i w C2) diag(1 / (w_j^2 - w^2 + 2 i xi_j w_j w)) G``.
 
     Returns
     -------

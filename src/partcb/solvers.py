@@ -15,8 +15,11 @@ indefinite matrix, which the free-free detection of `partcb.reduction` relies on
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
+import functools
 import importlib.util
+import os
 import warnings
 import weakref
 from collections.abc import Callable
@@ -43,6 +46,12 @@ Solver = Literal["auto", "splu", "pardiso", "cholmod"]
 
 #: Below this size an eigen-problem is solved densely (LAPACK is faster and exact there).
 DENSE_EIG_MAX = 600
+
+#: Eigen-problems up to this size run on one BLAS/MKL thread. Their one-vector solves
+#: and ARPACK's small vector operations gain nothing from threads, and the spinning
+#: thread pools of OpenBLAS (ARPACK) and MKL (PARDISO) fighting over two cores made the
+#: subdomain stage 4-6x slower (measured on 1e4-1e5 DOF lattices).
+SINGLE_THREAD_MAX = 50_000
 
 #: A pivot below this fraction of the largest one means "singular to working precision".
 PIVOT_RTOL = 1e-13
@@ -81,8 +90,10 @@ def _build_splu(A: sp.spmatrix, name: str) -> _Built:
             )
         except (RuntimeError, spla.MatrixRankWarning) as exc:
             raise SingularMatrixError(f"{name} is singular: {exc}") from None
-    # SuperLU may pivot off the diagonal, so only |U_ii| means something here.
-    _check_pivots(np.abs(lu.U.diagonal()), name)
+    u = lu.U.diagonal()
+    # With diagonal pivoting only (perm_r == perm_c) U_ii are the LDL' pivots, whose
+    # signs tell definiteness; after an off-diagonal pivot only |U_ii| means something.
+    _check_pivots(u if np.array_equal(lu.perm_r, lu.perm_c) else np.abs(u), name)
 
     def solve(B: np.ndarray) -> np.ndarray:
         return lu.solve(np.asfortranarray(B))
@@ -90,57 +101,119 @@ def _build_splu(A: sp.spmatrix, name: str) -> _Built:
     return solve, lambda: int(lu.L.nnz + lu.U.nnz), None
 
 
-def _build_pardiso(A: sp.spmatrix, name: str) -> _Built:
-    from pypardiso.pardiso_wrapper import PyPardisoError, PyPardisoSolver
+@functools.cache
+def _load_mkl_rt() -> None:
+    """Load MKL's runtime once and tell pypardiso where it is (``PYPARDISO_MKL_RT``).
 
+    Without the variable every ``PyPardisoSolver()`` searches the whole environment
+    tree for the library (0.2-0.5 s each, more than a subdomain's factorization); worker
+    processes inherit it.
+    """
+    # Intel OpenMP threads spin for 200 ms after each parallel region by default; on a
+    # few cores they then steal the CPU from the next BLAS call (measured: T'KT after a
+    # PARDISO solve 15x slower, the solve itself 2x). Must be set before MKL starts.
+    os.environ.setdefault("KMP_BLOCKTIME", "0")
+    path = os.environ.get("PYPARDISO_MKL_RT")
+    if path:
+        lib = ctypes.CDLL(path)
+    else:
+        from pypardiso import PyPardisoSolver
+
+        lib = PyPardisoSolver().libmkl
+        path = getattr(lib, "_name", None)
+        if path:
+            os.environ["PYPARDISO_MKL_RT"] = path
+    # Determinism: with MKL_DYNAMIC on (its default) MKL may run fewer threads than
+    # set when the machine is busy, which changes PARDISO's summation order.
+    set_dynamic = getattr(lib, "MKL_Set_Dynamic", None)
+    if set_dynamic is not None:
+        set_dynamic(ctypes.c_int(0))
+
+
+def _pardiso_entry(ps):
+    """MKL's ``pardiso`` C entry point with all arguments as plain pointers.
+
+    ``CDLL[name]`` gives a fresh function object, so these argtypes do not touch the
+    ones pypardiso set on its own.
+    """
+    fn = ps.libmkl["pardiso"]
+    fn.argtypes = [ctypes.c_void_p] * 16
+    fn.restype = None
+    return fn
+
+
+def _build_pardiso(A: sp.spmatrix, name: str) -> _Built:
+    from pypardiso import PyPardisoSolver
+
+    _load_mkl_rt()
     n = A.shape[0]
-    diag = A.diagonal()
-    if not np.all(diag > 0):  # SPD needs a positive diagonal; PARDISO needs it stored
+    if not np.all(A.diagonal() > 0):  # SPD needs a positive diagonal, PARDISO a stored one
         raise SingularMatrixError(f"{name} is not positive definite: a diagonal entry is <= 0")
-    U = sp.triu(A, format="csr").astype(np.float64)
+    U = sp.triu(A, format="csr").astype(np.float64)  # mtype 2 reads the upper triangle
     U.sort_indices()
-    # A solver object per Factor: pypardiso's module-level spsolve shares one handle, so
-    # two live factorizations through it would overwrite each other.
+    data = np.ascontiguousarray(U.data)
+    ia = (U.indptr + 1).astype(np.int32)  # one-based, kept for every solve call
+    ja = (U.indices + 1).astype(np.int32)
+    del U
+    # One PyPardisoSolver (one PARDISO handle ``pt``) per Factor: pypardiso's module-level
+    # spsolve shares one, so two live factorizations through it would clobber each other.
     ps = PyPardisoSolver(mtype=2)
     ip = ps.iparm
     ip[0] = 1  # use the values below, not PARDISO's defaults for everything
     ip[1] = 2  # nested-dissection ordering (METIS)
-    ip[9] = 13  # pivot perturbation 1e-13 (not used by mtype 2, set for completeness)
     ip[17] = -1  # report the factor's nonzeros in iparm[17]
     ip[55] = 1  # allow pardiso_getdiag (pivots, for the singularity test)
-    try:
-        ps.factorize(U)  # phase 12: analysis + numerical factorization
-    except PyPardisoError as exc:
-        ps.free_memory(everything=True)
-        if exc.value == -4:  # zero or negative pivot: not positive definite
-            raise SingularMatrixError(f"{name} is not positive definite (PARDISO -4)") from None
-        if exc.value == -2:
-            raise MemoryError(f"PARDISO ran out of memory factorizing {name}") from None
-        raise PartcbError(f"PARDISO failed on {name} with error {exc.value}") from None
-    ps.remove_stored_factorization()  # pypardiso keeps a copy of A to detect re-use
-    nnz = int(ps.iparm[17])
-    df, da, err = np.zeros(n), np.zeros(n), ctypes.c_int32(0)
+    entry = _pardiso_entry(ps)
+    perm = np.zeros(n, dtype=np.int32)
+
+    def call(phase: int, B: np.ndarray, X: np.ndarray) -> int:
+        err = ctypes.c_int32(0)
+        i32 = lambda v: ctypes.byref(ctypes.c_int32(v))  # noqa: E731
+        ptr = lambda arr: arr.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
+        nrhs = 1 if B.ndim == 1 else B.shape[1]
+        entry(
+            ptr(ps.pt), i32(1), i32(1), i32(2), i32(phase), i32(n), ptr(data), ptr(ia),
+            ptr(ja), ptr(perm), i32(nrhs), ptr(ip), i32(0), ptr(B), ptr(X), ctypes.byref(err),
+        )  # fmt: skip
+        return err.value
+
+    release = lambda: ps.free_memory(everything=True)  # noqa: E731
+    dummy = np.zeros(n)
+    err = call(12, dummy, dummy.copy())  # analysis + numerical factorization
+    if err:
+        release()
+        if err == -4:  # zero or negative pivot: not positive definite
+            raise SingularMatrixError(f"{name} is not positive definite (PARDISO error -4)")
+        if err == -2:
+            raise MemoryError(f"PARDISO ran out of memory factorizing {name}")
+        raise PartcbError(f"PARDISO failed on {name} with error {err}")
+    nnz = int(ip[17])
+    df, da, gerr = np.zeros(n), np.zeros(n), ctypes.c_int32(0)
     ps.libmkl.pardiso_getdiag(
         ps.pt.ctypes.data_as(ctypes.c_void_p),
         df.ctypes.data_as(ctypes.c_void_p),
         da.ctypes.data_as(ctypes.c_void_p),
         ctypes.byref(ctypes.c_int32(1)),
-        ctypes.byref(err),
+        ctypes.byref(gerr),
     )
-    if err.value == 0:  # the LDL' pivots of the Cholesky factor
+    if gerr.value == 0:  # df: the LDL' pivots of the Cholesky factor
         try:
             _check_pivots(df, name)
         except SingularMatrixError:
-            ps.free_memory(everything=True)
+            release()
             raise
 
     def solve(B: np.ndarray) -> np.ndarray:
-        # phase 33 (solve + refinement) on the stored factor; the whole block in one call
-        ps.set_phase(33)
-        X = ps._call_pardiso(U, np.asfortranarray(B))
+        # phase 33 on the stored factor, the whole block in one call; column-major in
+        # and out, so a Fortran-ordered block is neither copied nor transposed.
+        B = np.asfortranarray(B)
+        X = np.empty_like(B, order="F")
+        err = call(33, B, X)
+        if err:
+            raise PartcbError(f"PARDISO solve with {name} failed with error {err}")
         return X
 
-    return solve, nnz, lambda: ps.free_memory(everything=True)
+    return solve, nnz, release
 
 
 def _build_cholmod(A: sp.spmatrix, name: str) -> _Built:
@@ -291,11 +364,30 @@ def factorize(A: sp.spmatrix, solver: Solver = "auto", name: str = "A") -> Facto
     return Factor(A, name=name, backend=solver)
 
 
+def _few_threads(n: int, solver: str):
+    """A context running an eigen-problem of order ``n`` on one thread if it is small."""
+    if n > SINGLE_THREAD_MAX:
+        return contextlib.nullcontext()
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is optional
+        return contextlib.nullcontext()
+    if solver in ("auto", "pardiso") and "pardiso" in _BACKENDS:
+        _load_mkl_rt()  # threadpoolctl can only limit libraries already loaded
+    return threadpool_limits(limits=1)
+
+
 def fix_signs(Phi: np.ndarray) -> np.ndarray:
-    """Make each column's largest-magnitude entry positive (determinism of eigenvectors)."""
+    """Make each column's largest-magnitude entry positive (determinism of eigenvectors).
+
+    Entries tied for the largest magnitude to 1e-6 (the mirrored DOF of a symmetric
+    mode) are resolved by the lowest index, so round-off cannot flip the sign between
+    two back ends or two runs.
+    """
     if Phi.size == 0:
         return Phi
-    idx = np.argmax(np.abs(Phi), axis=0)
+    a = np.abs(Phi)
+    idx = np.argmax(a >= (1.0 - 1e-6) * a.max(axis=0), axis=0)
     s = np.sign(Phi[idx, np.arange(Phi.shape[1])])
     s[s == 0] = 1.0
     return Phi * s
@@ -361,14 +453,18 @@ def lowest_modes(
         raise ModelError(f"asked for {k} modes of {name}, which has only {n} DOF")
     if k == 0:
         return np.zeros(0), np.zeros((n, 0))
-    if n <= DENSE_EIG_MAX or k >= n - 1:
-        return dense_modes(K.toarray(), M.toarray(), k)
-    if factor is None:
-        factor = factorize(K - shift * M if shift else K, solver=solver, name=name)
-    v0 = np.ones(n) / np.sqrt(n)  # deterministic start vector
-    w, V = spla.eigsh(
-        K, k=k, M=M, sigma=shift, which="LM", OPinv=factor.linear_operator(), v0=v0, tol=1e-12
-    )
+    with _few_threads(n, solver if factor is None else factor.backend):
+        if n <= DENSE_EIG_MAX or k >= n - 1:
+            return dense_modes(K.toarray(), M.toarray(), k)
+        if factor is None:
+            factor = factorize(K - shift * M if shift else K, solver=solver, name=name)
+        # ARPACK in shift-invert mode asks for one solve per iteration (matvec on one
+        # vector): that is inherent to Lanczos; about 2k + 20 solves are needed, so the
+        # factorization, not the solves, dominates for subdomain-sized problems.
+        v0 = np.ones(n) / np.sqrt(n)  # deterministic start vector
+        w, V = spla.eigsh(
+            K, k=k, M=M, sigma=shift, which="LM", OPinv=factor.linear_operator(), v0=v0, tol=1e-12
+        )
     order = np.argsort(w)
     w, V = w[order], V[:, order]
     V = V / np.sqrt(np.einsum("ij,ij->j", V, M @ V))
