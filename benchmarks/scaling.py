@@ -117,12 +117,12 @@ def stage_rom(n_dof, n_sub, solver, jobs):
     from partcb.parallel import make_executor
     from partcb.reduction import reduce
 
+    _warm(solver)  # first, so that no fork made while loading libraries copies the model
     model, shape = build_case(n_dof)
     t0 = time.perf_counter()
     part = make_partition(model, n_sub or default_subdomains(model.n_dof))
     t_part = time.perf_counter() - t0
     n_modes = spread_modes(N_MODES_TOTAL, part.n_subdomains)
-    _warm(solver)
     # record the size of the K_oo factor the build makes (the factor itself is freed
     # inside reduce(); PARDISO reports its size for free)
     import partcb.reduction as red
@@ -338,6 +338,10 @@ def bench_size(n_dof, args) -> dict:
     rec["eig_err20"] = (
         _rel_err(rom["omega2"], floor["omega2_eigsh"]) if "omega2_eigsh" in floor else None
     )
+    if "omega2_eigsh" in floor:  # mode by mode, for the record
+        w, w_ref = np.asarray(rom["omega2"]), np.asarray(floor["omega2_eigsh"])
+        n = min(w.size, w_ref.size)
+        rec["eig_rel_err"] = (np.abs(w[:n] - w_ref[:n]) / np.abs(w_ref[:n])).tolist()
     rec["t_eigsh_default"] = None
     rec["eigsh_default_timeout"] = None
     if rom["n_dof"] <= args.default_max:

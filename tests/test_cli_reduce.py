@@ -376,3 +376,15 @@ def test_parallel_jobs_give_the_same_rom(mtx, capsys):
     assert rc == 0, err
     a, b = load_rom(mtx / "serial.npz"), load_rom(mtx / "par.npz")
     np.testing.assert_allclose(b.eigenvalues, a.eigenvalues, rtol=1e-10)
+
+
+def test_missing_extra_gives_one_line(monkeypatch, capsys, tmp_path):
+    import sys
+
+    from partcb.cli import main
+
+    monkeypatch.setitem(sys.modules, "control", None)  # import control -> ModuleNotFoundError
+    rc = main(["compare", "paper", "--sizes", "4", "--out", str(tmp_path / "c")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1
+    assert "pip install 'partcb[control]'" in err[0]

@@ -35,25 +35,37 @@ def _paper(p: argparse.ArgumentParser):
     p.add_argument("--out", default="partcb-paper", help="output folder (default: %(default)s)")
     p.add_argument("--bay", type=float, default=1.0, help="bay length [m] (default: 1)")
     p.add_argument("--width", type=float, default=1.0, help="section width [m] (default: 1)")
-    p.add_argument("--diagonals", choices=["alternate", "same"], default="alternate",
-                   help="face-diagonal pattern (default: %(default)s)")
-    p.add_argument("--force-dir", choices=["UX", "UY", "UZ"], default="UX",
-                   help="direction of the four tip forces (default: %(default)s)")
+    p.add_argument(
+        "--diagonals",
+        choices=["alternate", "same"],
+        default="alternate",
+        help="face-diagonal pattern (default: %(default)s)",
+    )
+    p.add_argument(
+        "--force-dir",
+        choices=["UX", "UY", "UZ"],
+        default="UX",
+        help="direction of the four tip forces (default: %(default)s)",
+    )
     p.add_argument(
         "--no-plots", action="store_true", help="skip the PNG figures (faster, no matplotlib)"
     )
-    p.add_argument(
-        "--no-rivals", action="store_true", help="skip the rival methods in the summary"
-    )
+    p.add_argument("--no-rivals", action="store_true", help="skip the rival methods in the summary")
 
     def run(args: argparse.Namespace) -> int:
         from .paper import run_paper
 
-        geometry = {"bay": args.bay, "width": args.width, "diagonals": args.diagonals,
-                    "force_dir": args.force_dir}
+        geometry = {
+            "bay": args.bay,
+            "width": args.width,
+            "diagonals": args.diagonals,
+            "force_dir": args.force_dir,
+        }
         defaults = {"bay": 1.0, "width": 1.0, "diagonals": "alternate", "force_dir": "UX"}
         res = run_paper(
-            args.out, plots=not args.no_plots, rivals=not args.no_rivals,
+            args.out,
+            plots=not args.no_plots,
+            rivals=not args.no_rivals,
             **{k: v for k, v in geometry.items() if v != defaults[k]},
         )
         print(res["summary_table"])
@@ -616,6 +628,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Optional packages and the extra that brings each.
+_EXTRAS = {
+    "control": "control",
+    "slycot": "control",
+    "pymetis": "metis",
+    "h5py": "hdf5",
+    "pyyeti": "nastran",
+    "ansys": "ansys",
+    "pypardiso": "fast",
+    "sksparse": "cholmod",
+    "dask": "dask",
+    "distributed": "dask",
+    "matplotlib": "all",
+}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``partcb`` command; returns the exit status."""
     parser = build_parser()
@@ -624,6 +652,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except (PartcbError, OSError) as exc:
         print(f"partcb {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:  # an optional extra is not installed
+        extra = _EXTRAS.get((exc.name or "").split(".")[0], "all")
+        print(
+            f"partcb {args.command}: error: this needs the optional package {exc.name!r}: "
+            f"pip install 'partcb[{extra}]'",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print("partcb: interrupted", file=sys.stderr)
