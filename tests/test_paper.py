@@ -84,3 +84,17 @@ def test_paper_command_end_to_end(tmp_path, capsys):
         "summary.md",
     ):
         assert (out / f).stat().st_size > 1000
+
+
+def test_paper_without_python_control_skips_rivals_with_a_notice(tmp_path, monkeypatch):
+    import importlib.util
+
+    from partcb.paper import run_paper
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "control" else real(name, *a)
+    )
+    res = run_paper(tmp_path, plots=False)
+    assert "partcb[control]" in res["rivals_skipped"] and "rivals" not in res
+    assert "rival methods skipped" in (tmp_path / "summary.md").read_text()

@@ -69,6 +69,8 @@ def _paper(p: argparse.ArgumentParser):
             **{k: v for k, v in geometry.items() if v != defaults[k]},
         )
         print(res["summary_table"])
+        if "rivals_skipped" in res:
+            print(f"\n{res['rivals_skipped']}")
         if "rivals_table" in res:
             print("\nRival reductions at equal size (partcb compare paper):\n")
             print(res["rivals_table"])

@@ -373,11 +373,18 @@ def run_paper(
         table,
     ]
     if rivals:
-        try:
+        from importlib.util import find_spec
+
+        if find_spec("control") is None or find_spec("slycot") is None:
+            note = (
+                "rival methods skipped: they need python-control and slycot "
+                "(pip install 'partcb[control]')"
+            )
+            res["rivals_skipped"] = note
+            md += ["", f"*{note}*"]
+        else:
             from .compare import compare_paper
-        except ImportError:  # rival methods not installed in this build
-            compare_paper = None
-        if compare_paper is not None:
+
             rv = compare_paper(sizes=(4, 10, 34), out=None, plots=False, **truss_options)
             res["rivals"] = rv["runs"]
             res["rivals_table"] = rv["table"]
