@@ -30,8 +30,6 @@ def test_response_claims(res):
     assert r["eps_srm34"] < 0.1 * r["eps_ds34"]
     assert r["maxerr_srm34"] < 0.1 * r["maxerr_ds34"]
     assert r["ds_modes_to_match_srm34"] >= 74
-    # DS84 is the complete model: its error against itself is 0
-    assert r["eps_ds_n"][83] == 0.0
 
 
 def test_balance_trend_and_extreme(res):

@@ -226,3 +226,41 @@ def test_consistent_mass_truss_theorem_and_bounds():
 def _total_length(pt):
     xyz = pt.model.node_coords
     return np.linalg.norm(xyz[pt.members[:, 1]] - xyz[pt.members[:, 0]], axis=1).sum()
+
+
+def test_projected_damping_enters_the_state_space(truss):
+    pt, part = truss
+    model = pt.model.with_(C=0.02 * pt.model.K + 0.1 * pt.model.M)  # Rayleigh damping
+    rom = reduce(model, partition=part, n_modes=[10, 20])
+    A, B, C, D = rom.state_space()
+    n = rom.n_r
+    # Rayleigh damping is diagonal in the reduced modes: 0.02 w^2 + 0.1
+    assert np.allclose(np.diag(A[n:, n:]), -(0.02 * rom.omega2 + 0.1), rtol=1e-10)
+    # the reduced FRF at low frequency equals the full damped one (sparse solve)
+    from partcb.response import frf_full
+
+    for w in (0.3, 2.0):
+        H_full = frf_full(model, np.array([w]))[0, 0, 0]
+        H_rom = (C @ np.linalg.solve(1j * w * np.eye(2 * n) - A, B))[0, 0]
+        assert abs(H_rom - H_full) <= 1e-2 * abs(H_full)
+    # without the projected C (a silently undamped ROM) the resonant response is far off
+    A0 = A.copy()
+    A0[n:, n:] = 0.0
+    w1 = np.sqrt(rom.omega2[0])
+    H_full = frf_full(model, np.array([w1]))[0, 0, 0]
+    H_und = (C @ np.linalg.solve(1j * w1 * np.eye(2 * n) - A0 + 1e-9 * np.eye(2 * n), B))[0, 0]
+    assert abs(H_und - H_full) > 10 * abs(H_full)
+
+
+def test_mechanisms_are_refused_not_solved_densely():
+    import scipy.sparse as sp
+
+    from partcb import StructuralModel
+    from partcb.reduction import FreeFreeError
+
+    n = 700  # above the dense threshold: the null-space search must stop, not densify
+    k = np.r_[np.ones(n // 2), np.zeros(n - n // 2)]  # half the DOF have no stiffness
+    model = StructuralModel(K=sp.diags(k), M=sp.identity(n), B0=np.eye(n)[:, :1])
+    part = Partition(np.zeros(n, int))
+    with pytest.raises(FreeFreeError, match="mechanisms"):
+        reduce(model, partition=part, n_modes=[2])

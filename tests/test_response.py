@@ -109,3 +109,27 @@ def test_frf_full_equals_modal_of_all_modes():
     sys = ModalSystem(w, (m.B0.T @ Phi).T, m.S1 @ Phi, m.S2 @ Phi)
     omega = np.array([0.0, 0.3, 5.0, 31.0])
     assert np.allclose(frf_full(m, omega), frf_modal(sys, omega), rtol=1e-9)
+
+
+def test_small_genuine_mode_beside_a_stiff_one_is_not_rigid():
+    # a soft mode next to a very stiff local one keeps its own oscillation
+    sys = ModalSystem([100.0, 1e12], [[1.0], [1.0]], [[1.0, 0.0]], [[0.0, 0.0]])
+    t = np.linspace(0, 0.5, 11)
+    y = modal_response(sys, t)[:, 0]
+    assert np.allclose(y, (1 - np.cos(10 * t)) / 100, rtol=1e-12, atol=1e-18)
+
+
+def test_damped_impulse_of_rigid_mode_has_constant_velocity():
+    # zeta'' = delta: velocity 1 for all t whatever the damping ratio of the other modes
+    sys = ModalSystem([0.0, 4.0], [[1.0], [0.0]], [[0.0, 0.0]], [[1.0, 0.0]])
+    t = np.array([0.0, 1.0, 10.0])
+    v = modal_response(sys, t, kind="impulse", xi=0.05)[:, 0]
+    assert np.allclose(v, 1.0, rtol=1e-14)
+
+
+@pytest.mark.parametrize("xi", [0.0, 0.3])
+def test_tiny_times_have_no_cancellation(xi):
+    # s(t) -> t^2/2 as t -> 0; the naive 1 - cos form loses every digit here
+    sys = ModalSystem([1e4], [[1.0]], [[1.0]], [[0.0]])
+    t = np.array([1e-9])
+    assert modal_response(sys, t, xi=xi)[0, 0] == pytest.approx(0.5e-18, rel=1e-6)

@@ -183,3 +183,18 @@ def test_lowest_modes_sparse_path_matches_dense_eigh(solver):
     np.testing.assert_allclose(V.T @ (model.M @ V), np.eye(8), atol=1e-10)
     res = model.K @ V - (model.M @ V) * w
     assert np.abs(res).max() < 1e-8 * np.abs(model.K @ V).max()
+
+
+@pytest.mark.parametrize("solver", ALL)
+def test_indefinite_factorization_solves_K_minus_w2_M(solver):
+    from partcb.truss import lattice_truss
+
+    m = lattice_truss(6, 3, 3)
+    w2 = 1.5 * lowest_modes(m.K, m.M, 5, solver="splu")[0][-1]  # above 5 resonances
+    A = (m.K - w2 * m.M).tocsr()
+    B = np.random.default_rng(0).normal(size=(m.n_dof, 3))
+    X = factorize(A, solver=solver, definite=False).solve(B)
+    assert np.linalg.norm(A @ X - B) <= 1e-9 * np.linalg.norm(B)
+    if solver != "splu":  # SuperLU cannot tell indefinite once it pivoted off the diagonal
+        with pytest.raises(SingularMatrixError):
+            factorize(A, solver=solver)  # the SPD path refuses it

@@ -393,7 +393,9 @@ def format_budget(budget: ModeBudget) -> str:
     elif budget.rule == "total":
         head = (
             f"mode budget (total {budget.requested}, lowest fixed-interface modes over all "
-            f"subdomains, common cut-off {budget.cutoff_hz:.4g} Hz): n_iq = {counts}"
+            "subdomains, common cut-off "
+            + ("none" if budget.cutoff_hz is None else f"{budget.cutoff_hz:.4g} Hz")
+            + f"): n_iq = {counts}"
         )
     else:
         head = (

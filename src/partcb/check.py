@@ -307,6 +307,8 @@ def check_rom(
     resonances of both models by 0.5 %. The low-frequency error (below half the first
     elastic frequency) is where a missing static correction or a wrong ``T'B0`` shows.
     """
+    if int(n_freq) < 1:
+        raise ModelError(f"n_freq must be at least 1, got {n_freq}")
     omega2, Phi, T, B_red, S1_red, S2_red, retained = _rom_view(rom)
     n_r = omega2.size
     n_full = int(getattr(rom, "n_full", model.n_dof))
@@ -403,7 +405,7 @@ def check_rom(
         low_hz = 0.5 * float(first[0]) if first.size else None
         omega = 2 * np.pi * freq_hz
         undamped = dataclasses.replace(io_model, C=None)
-        H_f = frf_full(undamped, omega, progress=progress)
+        H_f = frf_full(undamped, omega, solver=solver, progress=progress)
         sys = ModalSystem(omega2, Phi.T @ B_red, S1_red @ Phi, S2_red @ Phi)
         H_r = frf_modal(sys, omega, 0.0)
         num = np.linalg.norm((H_r - H_f).reshape(len(omega), -1), axis=1)

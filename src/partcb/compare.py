@@ -4,9 +4,12 @@ Every method is reached by the same `partcb.reduction.reduce` call and judged by
 same metrics against the same reference (the complete model in modal form, DS-N with
 all modes, every mode damped by the same modal ratio ``xi``):
 
-- eigenvalues: relative error of the lowest ``k`` ``omega^2`` and the MAC of the
-  expanded modes (balanced truncation: ``|lambda|^2`` of its poles, matched to the
-  full modes the inputs and outputs see; no MAC, it has no mode shapes);
+- eigenvalues, one rule for every method: each of the ROM's lowest ``k`` eigenvalues
+  ``omega*^2`` (balanced truncation: ``|lambda|^2`` of its poles) is matched one-to-one
+  (Hungarian, on log frequency) to a mode of the complete model (`match_modes`); the
+  relative ``omega^2`` error and the MAC of the expanded modes (second-order ROMs
+  only) are taken against the matched modes. Second-order ROMs also report the error
+  by index (ROM mode ``j`` vs full mode ``j``), which also flags missing modes;
 - step and impulse responses at the sensors (analytic Duhamel per mode for
   second-order ROMs, exact zero-order-hold stepping for a first-order ROM): maximum
   error and the paper's cumulative error ``eps = int |y - y_ref| dt``, normalised by
@@ -15,7 +18,8 @@ all modes, every mode damped by the same modal ratio ``xi``):
   ``max_w sigma(H - H_ref) / max_w sigma(H_ref)`` and relative H2 error
   ``||G - G_ref||_2 / ||G_ref||_2`` (python-control ``norm``; strictly proper, damped);
 - closed loop: an LQG controller designed on the ROM, closed on the complete model
-  (`closed_loop_check`);
+  (`closed_loop_check`); spillover is judged on the full modes no ROM pole is matched
+  to (the same `match_modes` rule);
 - reduced size, build time and peak Python-heap memory (``tracemalloc``).
 
 The grid runner `compare_model` loops over methods and sizes; `compare_paper` runs it
@@ -50,16 +54,20 @@ from .response import (
 from .rivals import (
     BALANCED_MAX_DOF,
     DEFAULT_XI,
+    _pole_omega2,
     full_state_space,
     interface_dofs,
     spread_modes,
 )
+from .solvers import factorize
 
 __all__ = [
     "METHODS",
     "LQGWeights",
     "Reference",
     "reference",
+    "check_xi",
+    "match_modes",
     "ss_response",
     "ss_frf",
     "eigen_metrics",
@@ -192,6 +200,26 @@ def frequency_grid(omega2: np.ndarray, w_max: float, n: int = 1500) -> np.ndarra
     return np.unique(grid)
 
 
+def check_xi(xi: float) -> float:
+    """The modal damping ratio of a comparison, checked: ``0 < xi < 1``.
+
+    Undamped modes (``xi = 0``) have no Gramians, H2 norm or asymptotically stable loop,
+    and the responses assume under-damped modes.
+
+    Raises
+    ------
+    ModelError
+        If ``xi`` is not in ``(0, 1)``.
+    """
+    xi = float(xi)
+    if not 0.0 < xi < 1.0:
+        raise ModelError(
+            f"compare needs modal damping xi > 0 (and < 1): undamped modes have no "
+            f"Gramians, H2 norm or stable closed loop; got xi = {xi:g}"
+        )
+    return xi
+
+
 def reference(
     model: StructuralModel,
     *,
@@ -208,7 +236,7 @@ def reference(
     model : StructuralModel
         Needs B0 and S1/S2; at most `COMPARE_MAX_DOF` DOF.
     xi : float
-        Modal damping ratio of every mode.
+        Modal damping ratio of every mode, ``0 < xi < 1`` (`check_xi`).
     t_final : float, optional
         Length of the response window [s] (default two periods of the lowest mode).
     n_t : int
@@ -220,6 +248,7 @@ def reference(
     -------
     Reference
     """
+    xi = check_xi(xi)
     if model.n_dof > COMPARE_MAX_DOF:
         raise ModelError(
             f"compare needs the complete model's dense eigen-decomposition as reference; "
@@ -242,7 +271,7 @@ def reference(
     t = np.linspace(0.0, float(t_final), int(n_t))
     k = min(band_modes, w2.size) - 1
     omega = frequency_grid(w2, band_factor * np.sqrt(w2[k]))
-    G0 = np.asarray(model.S1 @ np.linalg.solve(model.K.toarray(), model.B0.toarray()))
+    G0 = np.asarray(model.S1 @ factorize(model.K, name="K").solve(model.B0.toarray()))
     form = modal_form(A, B, C)
     return Reference(
         xi=float(xi),
@@ -321,55 +350,79 @@ def _is_first_order(rom: ReducedModel) -> bool:
 
 
 # ------------------------------------------------------------------- metrics
-def _match(w2_rom: np.ndarray, w2_ref: np.ndarray) -> np.ndarray:
-    """Index into ``w2_rom`` of the ROM eigenvalue assigned to each reference eigenvalue."""
-    cost = np.abs(w2_rom[None, :] - w2_ref[:, None]) / w2_ref[:, None]
-    rows, cols = linear_sum_assignment(cost)
-    out = np.empty(w2_ref.size, dtype=int)
+def match_modes(w2_rom: np.ndarray, w2_full: np.ndarray) -> np.ndarray:
+    """The complete model's mode matched to each ROM eigenvalue (one-to-one, Hungarian).
+
+    The assignment minimises the total ``|ln omega*_i - ln omega_j|`` (log frequency,
+    so a mismatch counts as much in a high band as in a low one); every ROM eigenvalue
+    gets a distinct full mode. The same rule serves the eigenvalue error
+    (`eigen_metrics`) and the residual modes of the spillover check
+    (`closed_loop_check`), for every method.
+
+    Parameters
+    ----------
+    w2_rom : ndarray
+        The ROM's ``omega*^2`` (first-order ROMs: ``|lambda|^2`` of the poles).
+    w2_full : ndarray
+        The complete model's ``omega^2`` (all > 0).
+
+    Returns
+    -------
+    ndarray of int, shape w2_rom.shape
+        Index into ``w2_full`` per ROM eigenvalue; -1 where there are more ROM
+        eigenvalues than full modes (left unmatched).
+    """
+    tiny = np.finfo(float).tiny
+    lr = np.log(np.maximum(np.asarray(w2_rom, dtype=float), tiny))
+    lf = np.log(np.maximum(np.asarray(w2_full, dtype=float), tiny))
+    rows, cols = linear_sum_assignment(np.abs(lr[:, None] - lf[None, :]))
+    out = np.full(lr.size, -1, dtype=int)
     out[rows] = cols
     return out
 
 
 def eigen_metrics(rom: ReducedModel, ref: Reference, model: StructuralModel, k: int = 10) -> dict:
-    """Relative eigenvalue errors and MAC of the lowest ``k`` modes.
+    """Relative eigenvalue errors and MAC of the ROM's lowest ``k`` modes (one rule).
 
-    Second-order ROMs: ``|omega*_j^2 - omega_j^2| / omega_j^2`` for ``j < k`` in
-    ascending order, and the MAC between the expanded modes ``T Phi*`` and the full
-    modes (M-weighted). First-order ROMs: the ``|lambda|^2`` of the poles, assigned
-    one-to-one (Hungarian) to the lowest ``k`` full modes the inputs/outputs see
-    (the others are invisible to an input-output method); no MAC.
+    Every method: the ROM's lowest ``k`` eigenvalues ``omega*_i^2`` (first-order ROMs:
+    ``|lambda|^2`` of the poles) are matched to full modes ``j(i)`` by `match_modes`;
+    the error is ``|omega*_i^2 - omega_j(i)^2| / omega_j(i)^2``, and the MAC (second
+    order, M-weighted) is taken between the expanded mode ``T phi*_i`` and the full
+    mode ``phi_j(i)``. The matched error says whether the ROM's eigenvalues are true
+    eigenvalues; it does not see a skipped mode. Second-order ROMs therefore also
+    report the error by index, ``|omega*_j^2 - omega_j^2| / omega_j^2`` for ``j < k``,
+    which does.
 
     Returns
     -------
     dict
-        ``eig_err`` (max over the k), ``eig_errs`` (list), ``eig_k``, ``mac_min``
-        (smallest diagonal MAC, None for first-order ROMs).
+        ``eig_err`` (max over the k, matched), ``eig_errs`` (list), ``eig_k``,
+        ``eig_match`` (full-mode index per ROM eigenvalue), ``eig_err_index`` (by
+        index; None for first-order ROMs), ``mac_min`` (smallest MAC of the matched
+        pairs; None for first-order ROMs, which have no mode shapes).
     """
-    k = int(min(k, rom.n_r, ref.omega2.size))
-    if _is_first_order(rom):
-        w2_ref = ref.omega2[ref.visible][:k]
-        k = w2_ref.size
-        idx = _match(rom.omega2, w2_ref)
-        err = np.abs(rom.omega2[idx] - w2_ref) / w2_ref
-        return {
-            "eig_err": float(err.max()),
-            "eig_errs": err.tolist(),
-            "eig_k": k,
-            "eig_ref": "io_visible_modes",
-            "mac_min": None,
-        }
-    err = np.abs(rom.omega2[:k] - ref.omega2[:k]) / ref.omega2[:k]
-    mac_min = None
-    if rom.T is not None:
-        m = mac(rom.T @ rom.Phi[:, :k], ref.Phi[:, :k], model.M)
-        mac_min = float(np.diag(m).min())
-    return {
+    w2 = np.sort(rom.omega2)
+    k = int(min(k, w2.size, ref.omega2.size))
+    w2 = w2[:k]
+    idx = match_modes(w2, ref.omega2)
+    w2_ref = ref.omega2[idx]
+    err = np.abs(w2 - w2_ref) / w2_ref
+    out = {
         "eig_err": float(err.max()),
         "eig_errs": err.tolist(),
         "eig_k": k,
-        "eig_ref": "lowest_modes",
-        "mac_min": mac_min,
+        "eig_match": idx.tolist(),
+        "eig_ref": "matched_modes",
+        "eig_err_index": None,
+        "mac_min": None,
     }
+    if _is_first_order(rom):
+        return out
+    out["eig_err_index"] = float(np.max(np.abs(w2 - ref.omega2[:k]) / ref.omega2[:k]))
+    if rom.T is not None:
+        m = mac(rom.T @ rom.Phi[:, :k], ref.Phi[:, idx], model.M)
+        out["mac_min"] = float(np.diag(m).min())
+    return out
 
 
 def rom_response(rom: ReducedModel, t: np.ndarray, kind: str, xi: float) -> np.ndarray:
@@ -767,8 +820,6 @@ def compare_model(
     """
     import control  # noqa: F401  (imported before any timing)
     import scipy.sparse as sp
-
-    from .solvers import factorize
 
     factorize(sp.identity(2, format="csr"), solver=solver)  # load the back end before timing
 

@@ -57,6 +57,9 @@ __all__ = [
 ]
 
 
+#: Most zero-energy modes of K_oo searched for (6 per floating piece); more means mechanisms.
+MAX_NULL = 64
+
 #: Right-hand sides per block solve for T (PARDISO reaches its per-vector speed by ~32-64).
 SOLVE_BLOCK = 64
 
@@ -215,7 +218,12 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
         null = np.abs(w) < 1e-3 * alpha
         if not null.all() or k >= n - 1:
             break
-        k = min(2 * k, n - 1)
+        if k >= MAX_NULL:  # asking for more would end in a dense solve of all of K_oo
+            raise FreeFreeError(
+                f"K_oo has more than {MAX_NULL} zero-energy modes: the model has "
+                "mechanisms (unrestrained DOF), not only rigid-body motion"
+            )
+        k = min(2 * k, n - 1, MAX_NULL + 1)
     Z = V[:, null]
     return F, Z, shift
 
@@ -231,12 +239,7 @@ def _looks_singular(F: Factor, K: sp.spmatrix, M: sp.spmatrix) -> bool:
             return True
         x /= nrm
     lam = float(x @ (K @ x))
-    dM = M.diagonal()
-    massive = dM > 0
-    if not massive.any():
-        return False
-    scale = float(np.max(K.diagonal()[massive] / dM[massive]))
-    return lam < 1e-12 * scale
+    return lam < 1e-12 * _diag_ratio_max(K, M)
 
 
 def _solve_K_oo(F: Factor, K_oo, M_oo, Z: np.ndarray, shift: float, R: np.ndarray) -> np.ndarray:
@@ -592,9 +595,11 @@ class ReducedModel:
         Returns
         -------
         A, B, C, D : ndarray
-            ``A = [[0, I], [-Omega*, -2 xi Omega*^(1/2)]]``, ``B = [0; Phi*'T'B0]``,
-            ``C = [S1 T Phi*, S2 T Phi*]``, ``D = 0``. A first-order ROM returns its
-            ``ss`` (its damping is built in; ``xi`` is then ignored).
+            ``A = [[0, I], [-Omega*, -2 xi Omega*^(1/2) - Phi*' C* Phi*]]``,
+            ``B = [0; Phi*'T'B0]``, ``C = [S1 T Phi*, S2 T Phi*]``, ``D = 0``, where
+            ``C* = T'CT`` is the projected viscous damping of a model that has a C (zero
+            otherwise; the modal ratios ``xi`` add to it). A first-order ROM returns
+            its ``ss`` (its damping is built in; ``xi`` is then ignored).
         """
         if self.ss is not None:
             return self.ss
@@ -605,6 +610,8 @@ class ReducedModel:
         A[:n, n:] = np.eye(n)
         A[n:, :n] = -np.diag(self.omega2)
         A[n:, n:] = -np.diag(2 * xi * w)
+        if self.C_red is not None:
+            A[n:, n:] -= self.Phi.T @ self.C_red @ self.Phi
         G = self.modal_input()
         B = np.vstack([np.zeros_like(G), G])
         C1, C2 = self.modal_outputs()

@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .model import ModelError, StructuralModel
-from .solvers import dense_modes
+from .solvers import dense_modes, factorize
 
 __all__ = [
     "ModalSystem",
@@ -31,6 +31,10 @@ __all__ = [
 #: Largest model whose complete eigen-decomposition is computed densely.
 FULL_DENSE_MAX = 4000
 
+#: A modal eigenvalue counts as a rigid-body (zero) one below this fraction of the largest:
+#: the round-off level of a dense symmetric eigen-solve, not a physical cut-off.
+RIGID_RTOL = 1e-12
+
 
 def _oscillator(omega2: np.ndarray, xi: np.ndarray, t: np.ndarray):
     """Unit-step response ``s``, its rate ``s'`` and ``s''`` of every mode at times ``t``.
@@ -40,19 +44,23 @@ def _oscillator(omega2: np.ndarray, xi: np.ndarray, t: np.ndarray):
     """
     t = np.asarray(t, dtype=float)[:, None]
     omega2 = np.asarray(omega2, dtype=float)
-    scale = max(float(np.abs(omega2).max(initial=0.0)), 1.0)
-    rigid = np.abs(omega2) <= 1e-9 * scale
-    w = np.sqrt(np.where(rigid, 1.0, np.abs(omega2)))
+    scale = max(float(np.abs(omega2).max(initial=0.0)), np.finfo(float).tiny)
+    # rigid = zero to the round-off of an eigen-solve whose largest value is `scale`;
+    # small genuine eigenvalues are not rigid and the formulas below stay exact for them
+    rigid = np.abs(omega2) <= RIGID_RTOL * scale
     if np.any(omega2[~rigid] < 0):
         raise ModelError("a mode has a negative eigenvalue omega^2; the model is unstable")
+    w = np.sqrt(np.where(rigid, 1.0, np.abs(omega2)))
     wd = w * np.sqrt(1 - xi**2)
-    e = np.exp(-xi * w * t)
-    c, s_ = np.cos(wd * t), np.sin(wd * t)
-    s = (1 - e * (c + xi / np.sqrt(1 - xi**2) * s_)) / w**2
-    ds = e * s_ / wd
+    a, b = xi * w * t, wd * t
+    e = np.exp(-a)
+    sb = np.sin(b)
+    # 1 - e(cos b + xi/sqrt(1-xi^2) sin b), written without the cancellation of 1 - cos b
+    s = (-np.expm1(-a) + e * (2 * np.sin(0.5 * b) ** 2 - xi / np.sqrt(1 - xi**2) * sb)) / w**2
+    ds = e * sb / wd
     s = np.where(rigid, 0.5 * t**2, s)
     ds = np.where(rigid, t, ds)
-    dds = 1 - 2 * xi * w * ds - np.where(rigid, 0.0, omega2) * s
+    dds = 1 - np.where(rigid, 0.0, 2 * xi * w * ds + omega2 * s)
     return s, ds, dds
 
 
@@ -194,17 +202,22 @@ def mac(
     return num / den
 
 
-def frf_full(model: StructuralModel, omega: np.ndarray, *, progress=None) -> np.ndarray:
+def frf_full(
+    model: StructuralModel, omega: np.ndarray, *, solver: str = "auto", progress=None
+) -> np.ndarray:
     """Actuator-to-sensor frequency response of the full model by sparse solves.
 
     ``H(w) = (S1 + i w S2) (K - w^2 M + i w C)^-1 B0`` at each angular frequency.
-    Each frequency factors ``K - w^2 M (+ i w C)`` once by sparse LU.
+    Each frequency factors ``K - w^2 M`` once: symmetric indefinite LDL' with the
+    chosen back end (PARDISO where installed), or complex sparse LU with damping.
 
     Parameters
     ----------
     model : StructuralModel
     omega : ndarray
         Angular frequencies [rad/s].
+    solver : str
+        Factorization back end of the undamped solves.
     progress : callable, optional
         Wraps the frequency loop (e.g. ``tqdm``).
 
@@ -220,12 +233,12 @@ def frf_full(model: StructuralModel, omega: np.ndarray, *, progress=None) -> np.
     out = np.empty((len(omega), model.n_outputs, model.n_inputs), dtype=complex)
     loop = progress(omega) if progress else omega
     for k, w in enumerate(loop):
-        # K - w^2 M is indefinite above the first resonance: SPD back ends do not apply
+        # K - w^2 M is indefinite above the first resonance: factor it as such
         A = model.K - w**2 * model.M
         if model.C is not None and w != 0:
             X = spla.splu(sp.csc_matrix(A + 1j * w * model.C)).solve(B.astype(complex))
         else:
-            X = spla.splu(sp.csc_matrix(A)).solve(B)
+            X = factorize(A, solver=solver, name=f"K - w^2 M at w = {w:g}", definite=False).solve(B)
         out[k] = (model.S1 @ X) + 1j * w * (model.S2 @ X)
     return out
 

@@ -29,7 +29,7 @@ import scipy.sparse as sp
 
 from .model import ModelError, StructuralModel, retained_dofs
 from .partition import Partition
-from .reduction import Basis, ReducedModel, partitioned_basis
+from .reduction import Basis, ReducedModel, _mass_shift, partitioned_basis
 from .solvers import SingularMatrixError, dense_modes, factorize, lowest_modes
 
 __all__ = [
@@ -72,8 +72,7 @@ def _modes(model: StructuralModel, n: int, solver: str):
     try:
         return lowest_modes(model.K, model.M, n, solver=solver, name="K")
     except SingularMatrixError:
-        d = model.K.diagonal() / np.maximum(model.M.diagonal(), np.finfo(float).tiny)
-        shift = -1e-6 * float(np.median(d[np.isfinite(d) & (d > 0)]))
+        shift = -_mass_shift(model.K, model.M)
         return lowest_modes(model.K, model.M, n, solver=solver, shift=shift, name="K")
 
 

@@ -81,7 +81,7 @@ def _check_pivots(d: np.ndarray, name: str) -> None:
 _Built = tuple[Callable[[np.ndarray], np.ndarray], "int | Callable[[], int]", "Callable | None"]
 
 
-def _build_splu(A: sp.spmatrix, name: str) -> _Built:
+def _build_splu(A: sp.spmatrix, name: str, definite: bool = True) -> _Built:
     with warnings.catch_warnings():
         warnings.simplefilter("error", spla.MatrixRankWarning)
         try:
@@ -93,7 +93,10 @@ def _build_splu(A: sp.spmatrix, name: str) -> _Built:
     u = lu.U.diagonal()
     # With diagonal pivoting only (perm_r == perm_c) U_ii are the LDL' pivots, whose
     # signs tell definiteness; after an off-diagonal pivot only |U_ii| means something.
-    _check_pivots(u if np.array_equal(lu.perm_r, lu.perm_c) else np.abs(u), name)
+    if definite:
+        _check_pivots(u if np.array_equal(lu.perm_r, lu.perm_c) else np.abs(u), name)
+    elif not np.all(np.isfinite(u)) or np.abs(u).min() <= PIVOT_RTOL * np.abs(u).max():
+        raise SingularMatrixError(f"{name} is singular to working precision")
 
     def solve(B: np.ndarray) -> np.ndarray:
         return lu.solve(np.asfortranarray(B))
@@ -142,14 +145,16 @@ def _pardiso_entry(ps):
     return fn
 
 
-def _build_pardiso(A: sp.spmatrix, name: str) -> _Built:
+def _build_pardiso(A: sp.spmatrix, name: str, definite: bool = True) -> _Built:
     from pypardiso import PyPardisoSolver
 
     _load_mkl_rt()
     n = A.shape[0]
-    if not np.all(A.diagonal() > 0):  # SPD needs a positive diagonal, PARDISO a stored one
+    mtype = 2 if definite else -2  # real SPD (Cholesky) or real symmetric indefinite (LDL')
+    if definite and not np.all(A.diagonal() > 0):  # SPD: a positive, stored diagonal
         raise SingularMatrixError(f"{name} is not positive definite: a diagonal entry is <= 0")
-    U = sp.triu(A, format="csr").astype(np.float64)  # mtype 2 reads the upper triangle
+    # mtype 2/-2 read the upper triangle
+    U = sp.triu(A, format="csr").astype(np.float64)
     U.sort_indices()
     data = np.ascontiguousarray(U.data)
     ia = (U.indptr + 1).astype(np.int32)  # one-based, kept for every solve call
@@ -157,10 +162,14 @@ def _build_pardiso(A: sp.spmatrix, name: str) -> _Built:
     del U
     # One PyPardisoSolver (one PARDISO handle ``pt``) per Factor: pypardiso's module-level
     # spsolve shares one, so two live factorizations through it would clobber each other.
-    ps = PyPardisoSolver(mtype=2)
+    ps = PyPardisoSolver(mtype=mtype)
     ip = ps.iparm
     ip[0] = 1  # use the values below, not PARDISO's defaults for everything
     ip[1] = 2  # nested-dissection ordering (METIS)
+    if not definite:
+        ip[9] = 8  # pivot perturbation 1e-8, Bunch-Kaufman pivoting
+        ip[10] = 1  # scaling and weighted matching: MKL's advice for indefinite matrices
+        ip[12] = 1
     ip[17] = -1  # report the factor's nonzeros in iparm[17]
     ip[55] = 1  # allow pardiso_getdiag (pivots, for the singularity test)
     entry = _pardiso_entry(ps)
@@ -172,7 +181,7 @@ def _build_pardiso(A: sp.spmatrix, name: str) -> _Built:
         ptr = lambda arr: arr.ctypes.data_as(ctypes.c_void_p)  # noqa: E731
         nrhs = 1 if B.ndim == 1 else B.shape[1]
         entry(
-            ptr(ps.pt), i32(1), i32(1), i32(2), i32(phase), i32(n), ptr(data), ptr(ia),
+            ptr(ps.pt), i32(1), i32(1), i32(mtype), i32(phase), i32(n), ptr(data), ptr(ia),
             ptr(ja), ptr(perm), i32(nrhs), ptr(ip), i32(0), ptr(B), ptr(X), ctypes.byref(err),
         )  # fmt: skip
         return err.value
@@ -196,7 +205,7 @@ def _build_pardiso(A: sp.spmatrix, name: str) -> _Built:
         ctypes.byref(ctypes.c_int32(1)),
         ctypes.byref(gerr),
     )
-    if gerr.value == 0:  # df: the LDL' pivots of the Cholesky factor
+    if definite and gerr.value == 0:  # df: the LDL' pivots of the Cholesky factor
         try:
             _check_pivots(df, name)
         except SingularMatrixError:
@@ -216,8 +225,11 @@ def _build_pardiso(A: sp.spmatrix, name: str) -> _Built:
     return solve, nnz, release
 
 
-def _build_cholmod(A: sp.spmatrix, name: str) -> _Built:
+def _build_cholmod(A: sp.spmatrix, name: str, definite: bool = True) -> _Built:
     from sksparse.cholmod import CholmodError, CholmodNotPositiveDefiniteError, cholesky
+
+    if not definite:  # Cholesky only: an indefinite matrix goes to LU
+        return _build_splu(A, name, definite=False)
 
     A = sp.csc_matrix(A, dtype=np.float64)
     try:
@@ -246,6 +258,9 @@ class Factor:
         Its name, for error messages.
     backend : {"splu", "pardiso", "cholmod"}
         Which library factorizes it (use `factorize` to choose automatically).
+    definite : bool
+        ``False`` for a symmetric indefinite matrix (``K - w^2 M``): PARDISO then runs
+        its LDL' with Bunch-Kaufman pivoting, CHOLMOD hands over to LU.
 
     Raises
     ------
@@ -260,13 +275,15 @@ class Factor:
         Name of the back end used.
     """
 
-    def __init__(self, A: sp.spmatrix, name: str = "A", backend: str = "splu") -> None:
+    def __init__(
+        self, A: sp.spmatrix, name: str = "A", backend: str = "splu", definite: bool = True
+    ) -> None:
         if A.shape[0] != A.shape[1]:
             raise ModelError(f"{name} must be square, got shape {A.shape}")
         self.n = A.shape[0]
         self.name = name
         self.backend = backend
-        self._solve, self._nnz, release = _BACKENDS[backend](A, name)
+        self._solve, self._nnz, release = _BACKENDS[backend](A, name, definite)
         if release is not None:
             weakref.finalize(self, release)
 
@@ -315,7 +332,7 @@ def _installed(module: str) -> bool:
 
 
 #: Back ends installed in this environment, name -> builder.
-_BACKENDS: dict[str, Callable[[sp.spmatrix, str], _Built]] = {"splu": _build_splu}
+_BACKENDS: dict[str, Callable[[sp.spmatrix, str, bool], _Built]] = {"splu": _build_splu}
 if _installed("pypardiso"):
     _BACKENDS["pardiso"] = _build_pardiso
 if _installed("sksparse"):
@@ -327,8 +344,10 @@ def available_solvers() -> list[str]:
     return [s for s in ("pardiso", "cholmod", "splu") if s in _BACKENDS]
 
 
-def factorize(A: sp.spmatrix, solver: Solver = "auto", name: str = "A") -> Factor:
-    """Factorize a sparse symmetric positive definite matrix.
+def factorize(
+    A: sp.spmatrix, solver: Solver = "auto", name: str = "A", *, definite: bool = True
+) -> Factor:
+    """Factorize a sparse symmetric positive definite (or, asked, indefinite) matrix.
 
     Parameters
     ----------
@@ -338,6 +357,8 @@ def factorize(A: sp.spmatrix, solver: Solver = "auto", name: str = "A") -> Facto
         back end that is not installed falls back to splu with a `RuntimeWarning`.
     name : str
         Name of the matrix in error messages.
+    definite : bool
+        ``False`` for a symmetric indefinite (non-singular) matrix.
 
     Returns
     -------
@@ -361,7 +382,7 @@ def factorize(A: sp.spmatrix, solver: Solver = "auto", name: str = "A") -> Facto
             stacklevel=2,
         )
         solver = "splu"
-    return Factor(A, name=name, backend=solver)
+    return Factor(A, name=name, backend=solver, definite=definite)
 
 
 def _few_threads(n: int, solver: str):
