@@ -12,6 +12,9 @@ from partcb.paper import claims_table, run_experiments
 
 
 def main() -> None:
+    import argparse
+
+    argparse.ArgumentParser(description=__doc__.split("\n\n")[0]).parse_args()
     print(
         "| bay [m] | diagonals | force | 34th CM eig | RM34 in 0-1k / 1k-2k / >2k "
         "| eps DS34/SRM34 | DS modes to match | r with SRM<DS34 | SRM4 / DS4 max err "

@@ -96,3 +96,18 @@ def test_paper_without_python_control_skips_rivals_with_a_notice(tmp_path, monke
     res = run_paper(tmp_path, plots=False)
     assert "partcb[control]" in res["rivals_skipped"] and "rivals" not in res
     assert "rival methods skipped" in (tmp_path / "summary.md").read_text()
+
+
+def test_readme_claims_table_matches_a_fresh_run(res):
+    # the README quotes this table: a change in the numbers must show up here
+    from pathlib import Path
+
+    from partcb.paper import _markdown_table
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    table = _markdown_table(
+        claims_table(res),
+        ["figure", "claim", "ours", "verdict"],
+        ["figure", "paper's claim", "partcb (reconstructed truss)", "verdict"],
+    )
+    assert table in readme

@@ -433,13 +433,6 @@ def check_rom(
     )
 
 
-def _new_axes(size):
-    # a bare Figure (no pyplot): no global state, no GUI backend needed
-    from matplotlib.figure import Figure
-
-    return Figure(figsize=size).subplots()
-
-
 def plot_frf(report: CheckReport, ax=None, *, output: int = 0, input: int = 0):
     """Overlay the full and reduced FRF magnitudes of one input -> output pair.
 
@@ -456,7 +449,9 @@ def plot_frf(report: CheckReport, ax=None, *, output: int = 0, input: int = 0):
     matplotlib Axes
     """
     if ax is None:
-        ax = _new_axes((7, 4))
+        from .plots import new_axes
+
+        ax = new_axes((7, 4))
     if report.H_full is None:
         ax.text(0.5, 0.5, "no FRF (see notices)", ha="center", transform=ax.transAxes)
         return ax
@@ -479,7 +474,9 @@ def plot_mac(report: CheckReport, ax=None):
     matplotlib Axes
     """
     if ax is None:
-        ax = _new_axes((5, 4.5))
+        from .plots import new_axes
+
+        ax = new_axes((5, 4.5))
     if report.mac is None:
         ax.text(0.5, 0.5, "no MAC (see notices)", ha="center", transform=ax.transAxes)
         return ax
@@ -514,8 +511,7 @@ def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool 
     files[1].write_text(json.dumps(report.to_dict(), indent=1), encoding="utf-8")
     if plots:
         for name, fn in (("frf.png", plot_frf), ("mac.png", plot_mac)):
-            ax = fn(report)
-            ax.figure.tight_layout()
+            ax = fn(report)  # constrained layout (plots.new_axes) places the colorbar
             ax.figure.savefig(out / name, dpi=120)
             files.append(out / name)
     return files

@@ -145,16 +145,20 @@ def _say(args: argparse.Namespace, text: str) -> None:
 
 
 def _parse_modes(text: str) -> int | list[int]:
+    import numpy as np
+
     from .model import ModelError
 
     try:
-        if "," in text:
-            return [int(v) for v in text.split(",") if v.strip()]
-        return int(text)
+        modes = [int(v) for v in text.split(",") if v.strip()] if "," in text else int(text)
     except ValueError:
+        modes = None
+    if modes is None or min(np.atleast_1d(modes)) < 0:
         raise ModelError(
-            f"--modes takes a total (40) or one count per subdomain (10,20,...), got {text!r}"
-        ) from None
+            f"--modes takes a total (40) or one count per subdomain (10,20,...), each >= 0, "
+            f"got {text!r}"
+        )
+    return modes
 
 
 def _parse_xi(text: str, n_r: int):
@@ -190,25 +194,9 @@ def _check_out_path(path: str) -> None:
         raise ModelError(f"--out {path}: no such folder {folder}")
 
 
-class _serial:
-    """Stand-in for `partcb.parallel.make_executor` while that module is absent."""
-
-    def __init__(self, args: argparse.Namespace) -> None:
-        if args.jobs != 1 or args.dask:
-            print("partcb: partcb.parallel is not available; running serially", file=sys.stderr)
-
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc) -> None:
-        return None
-
-
 def _executor(args: argparse.Namespace):
-    try:
-        from .parallel import make_executor
-    except ImportError:
-        return _serial(args)
+    from .parallel import make_executor
+
     return make_executor(jobs=args.jobs, dask=args.dask)
 
 
@@ -299,6 +287,10 @@ def _reduce(p: argparse.ArgumentParser):
             raise ModelError("--max-modes goes with --fmax-hz")
         if args.fmax_factor is not None and args.fmax_hz is None:
             raise ModelError("--fmax-factor goes with --fmax-hz")
+        if args.fmax_hz is not None and not args.fmax_hz > 0:
+            raise ModelError(f"--fmax-hz must be positive, got {args.fmax_hz}")
+        if args.jobs < 1:
+            raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
         stages = _Stages(args, ["load", "partition", "mode budget", "basis T", "project", "save"])
         try:
             return _reduce_run(args, stages)
