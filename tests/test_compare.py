@@ -8,23 +8,33 @@ import scipy.io
 import scipy.sparse as sp
 from helpers import random_model
 
-from partcb import StructuralModel
+import partcb.compare as compare_mod
+from partcb import ModelError, StructuralModel, lattice_truss
+from partcb.check import default_io
 from partcb.cli import main
 from partcb.compare import (
+    CompareSettings,
     LQGWeights,
+    _loop,
+    _lqg_cost,
     closed_loop_check,
+    compare_model,
     eigen_metrics,
     evaluate,
     frf_metrics,
     full_lqg_cost,
     h2_inner,
+    lqg_design,
+    match_modes,
     modal_form,
     paper_split,
     reference,
     response_metrics,
     ss_response,
+    write_outputs,
 )
-from partcb.reduction import reduce
+from partcb.model import retained_dofs
+from partcb.reduction import Basis, project, reduce
 from partcb.response import modal_response
 
 XI = 0.01
@@ -105,7 +115,7 @@ def test_closed_loop_flags_spillover_instability():
     model = _two_mass(act=1, sen=0)
     ref = reference(model, xi=0.005)
     rom = reduce(model, "modal", n_modes=1)
-    cl = closed_loop_check(rom.state_space(0.005), ref, n_rom=1)
+    cl = closed_loop_check(rom.state_space(0.005), ref)
     assert not cl["closed_loop_stable"] and cl["cl_max_re"] > 0
     assert cl["spill_max_re"] == pytest.approx(cl["cl_max_re"])  # it is the dropped mode
     assert cl["spillover"] > 0.005  # it lost more than its open-loop damping
@@ -113,7 +123,7 @@ def test_closed_loop_flags_spillover_instability():
     # the same design with both modes is stable and as good as the full design
     J_full = full_lqg_cost(ref)
     rom2 = reduce(model, "modal", n_modes=2)
-    cl2 = closed_loop_check(rom2.state_space(0.005), ref, n_rom=2, J_full=J_full)
+    cl2 = closed_loop_check(rom2.state_space(0.005), ref, J_full=J_full)
     assert cl2["closed_loop_stable"] and cl2["cl_max_re"] < 0
     assert cl2["spillover"] is None
     assert cl2["J_ratio"] == pytest.approx(1.0, rel=1e-6)
@@ -126,9 +136,7 @@ def test_closed_loop_passes_a_stable_truncated_design():
     ref = reference(model, xi=0.005)
     w = LQGWeights(q_y=1.0, v=1e-3)
     rom = reduce(model, "modal", n_modes=1)
-    cl = closed_loop_check(
-        rom.state_space(0.005), ref, n_rom=1, weights=w, J_full=full_lqg_cost(ref, w)
-    )
+    cl = closed_loop_check(rom.state_space(0.005), ref, weights=w, J_full=full_lqg_cost(ref, w))
     assert cl["closed_loop_stable"] and cl["cl_max_re"] < 0
     assert cl["spillover"] < 0
     assert cl["J_ratio"] > 1.0
@@ -220,3 +228,170 @@ def test_compare_errors_are_one_line(capsys):
     assert main(["compare", "--sizes", "4"]) == 2
     assert "error:" in capsys.readouterr().err
     assert main(["compare", "paper", "--sizes", "4,x"]) == 2
+
+
+# ------------------------------------------------------ matching, spillover, LQG
+def _chain(n, act, sen):
+    """n unit masses and springs clamped at one end (analytic modes)."""
+    K = sp.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]).tolil()
+    K[n - 1, n - 1] = 1.0
+    B0 = sp.csr_matrix(([1.0], ([act], [0])), shape=(n, 1))
+    S1 = sp.csr_matrix(([1.0], ([0], [sen])), shape=(1, n))
+    return StructuralModel(K=K.tocsr(), M=sp.identity(n, format="csr"), B0=B0, S1=S1)
+
+
+def _skip_mode_rom(model, ref, keep):
+    """A ROM spanned by the chosen full modes (exact eigenvalues, a mode left out)."""
+    basis = Basis(ref.Phi[:, keep], np.array([], dtype=np.int64), {})
+    return project(model, basis, method="modal")
+
+
+def test_match_modes_is_one_to_one_on_log_frequency():
+    w2_full = np.array([1.0, 2.0, 4.0, 8.0])
+    np.testing.assert_array_equal(match_modes(np.array([4.1, 0.9]), w2_full), [2, 0])
+    # two ROM values nearest the same full mode: the second takes the next best
+    np.testing.assert_array_equal(match_modes(np.array([1.9, 2.1]), w2_full), [0, 1])
+    # 3.0 is nearer 4 than 2 in log frequency (ln 1.5 > ln 4/3)
+    np.testing.assert_array_equal(match_modes(np.array([3.0]), w2_full), [2])
+
+
+def test_eigen_error_matches_a_rom_that_skips_a_mode():
+    # chain of 3: omega_j = 2 sin((2j+1) pi / 14); a ROM of modes 0 and 2 has exact
+    # eigenvalues (matched error ~0) but its 2nd eigenvalue is not the 2nd mode
+    model = _chain(3, 0, 0)
+    ref = reference(model, xi=0.005)
+    w2 = (2 * np.sin((2 * np.arange(3) + 1) * np.pi / 14)) ** 2
+    np.testing.assert_allclose(ref.omega2, w2, rtol=1e-12)
+    m = eigen_metrics(_skip_mode_rom(model, ref, [0, 2]), ref, model, k=2)
+    assert m["eig_match"] == [0, 2]
+    assert m["eig_err"] < 1e-12 and m["mac_min"] > 1 - 1e-12
+    assert m["eig_err_index"] == pytest.approx((w2[2] - w2[1]) / w2[1], rel=1e-10)
+
+
+def test_spillover_residual_modes_are_the_unmatched_full_modes():
+    # collocated chain of 3, LQG on modes 0 and 2: the skipped mode 1 (not "the modes
+    # above N_r = 2") is the residual mode, and it is the one the loop destabilises
+    model = _chain(3, 0, 0)
+    ref = reference(model, xi=0.005)
+    rom = _skip_mode_rom(model, ref, [0, 2])
+    cl = closed_loop_check(rom.state_space(0.005), ref)
+    assert cl["n_residual"] == 1
+    assert not cl["closed_loop_stable"] and cl["cl_max_re"] > 0.05
+    assert cl["spill_max_re"] == pytest.approx(cl["cl_max_re"])
+    assert cl["spillover"] > 0.005  # lost more than its open-loop damping
+    w = np.sqrt(ref.omega2)
+    p = cl["poles"][cl["poles"].real > 0]
+    assert np.all(np.abs(np.abs(p.imag) - w[1]) < 0.1 * w[1])  # the unstable pair is mode 1
+    # a first-order ROM with as many poles as modes leaves no residual mode
+    bal = reduce(model, "balanced", n_modes=3, xi=0.005)
+    assert closed_loop_check(bal.state_space(0.005), ref)["n_residual"] == 0
+
+
+def test_lqg_design_agrees_with_python_control_on_a_well_scaled_plant(small):
+    import control
+
+    _, ref = small
+    A, B, C, _ = ref.ss
+    w = LQGWeights()
+    K, L = lqg_design(A, B, C, w, ref.g0)
+    p, q = B.shape[1], C.shape[0]
+    Q = (w.q_y / ref.g0**2) * C.T @ C
+    K_c, _, _ = control.lqr(A, B, (Q + Q.T) / 2, w.r_u * np.eye(p))
+    L_c, _, _ = control.lqe(A, B, C, w.w * np.eye(p), w.v * ref.g0**2 * np.eye(q))
+    np.testing.assert_allclose(K, K_c, rtol=1e-6, atol=1e-8 * np.abs(K_c).max())
+    np.testing.assert_allclose(L, L_c, rtol=1e-6, atol=1e-8 * np.abs(L_c).max())
+
+
+@pytest.fixture(scope="module")
+def scaled():
+    # steel-like bars in SI units: omega^2 ~ 1e5..1e7, static gain ~ 2e-7 m/N (slycot's
+    # CARE fails on the unscaled weights)
+    model = lattice_truss(4, 3, 3)
+    io_model = default_io(model, retained_dofs(model, "3,10"))
+    return model, io_model, reference(io_model, xi=0.005)
+
+
+def test_mac_sees_the_eigenspace_of_a_repeated_eigenvalue(scaled):
+    # the square-section lattice has repeated bending pairs: a ROM's basis of a pair
+    # need not be the reference's, and its MAC with the eigenspace is still 1
+    from partcb.response import mac
+
+    _, model, ref = scaled
+    j = int(np.flatnonzero(np.diff(ref.omega2) <= 1e-9 * ref.omega2[1:])[0])
+    assert j < 8
+    rot = np.eye(model.n_dof)
+    c, s_ = np.cos(0.6), np.sin(0.6)
+    rot[np.ix_([j, j + 1], [j, j + 1])] = [[c, -s_], [s_, c]]
+    # a ROM spanned by the lowest 10 modes, the pair in a rotated basis: the
+    # mode-by-mode MAC of the pair is cos^2(0.6), the MAC with the eigenspace is 1
+    m_pair = mac(ref.Phi @ rot[:, [j]], ref.Phi[:, [j]], model.M)[0, 0]
+    assert m_pair == pytest.approx(c**2, rel=1e-9)
+    rom = project(model, Basis(ref.Phi @ rot[:, :10], np.array([], int), {}), method="modal")
+    m = eigen_metrics(rom, ref, model, k=10)
+    assert m["eig_err"] < 1e-10 and m["mac_min"] > 1 - 1e-9
+
+
+def test_lqg_design_is_optimal_on_a_physically_scaled_model(scaled):
+    _, _, ref = scaled
+    A, B, C, _ = ref.ss
+    w = LQGWeights()
+    K, L = lqg_design(A, B, C, w, ref.g0)
+    poles = np.linalg.eigvals(_loop((A, B, C), (A, B, C), K, L, w, ref.g0)[0])
+    assert -3.0 < poles.real.max() < -1.5  # stable (~ -2.2)
+    J = full_lqg_cost(ref, w)
+    # the LQG optimum: scaling either gain by 10% costs more
+    for dK, dL in ((1.1, 1.0), (0.9, 1.0), (1.0, 1.1), (1.0, 0.9)):
+        J_p = _lqg_cost(*_loop((A, B, C), (A, B, C), dK * K, dL * L, w, ref.g0))
+        assert J_p > J * (1 + 1e-6), (dK, dL)
+
+
+def test_compare_runs_on_a_physically_scaled_model_via_the_cli(tmp_path, scaled):
+    model = scaled[0]
+    scipy.io.mmwrite(tmp_path / "K.mtx", model.K)
+    scipy.io.mmwrite(tmp_path / "M.mtx", model.M)
+    out = tmp_path / "cmp"
+    argv = ["compare", "-K", str(tmp_path / "K.mtx"), "-M", str(tmp_path / "M.mtx")]
+    argv += ["--retain", "3,10", "--sizes", "2,12", "--out", str(out), "--no-plots", "-q"]
+    assert main(argv) == 0
+    data = json.loads((out / "compare.json").read_text())
+    assert data["model"]["n_dof"] == 81 and len(data["runs"]) >= 5
+    assert data["reference"]["J_full"] > 0 and data["reference"]["J_full_note"] is None
+    for r in data["runs"]:
+        assert isinstance(r["closed_loop_stable"], bool) and r["closed_loop_note"] is None
+        if r["J_ratio"] is not None:
+            assert r["J_ratio"] >= 1 - 1e-9  # nothing beats the full design
+    (modal12,) = [r for r in data["runs"] if (r["method"], r["size"]) == ("modal", 12)]
+    assert modal12["eig_err"] < 1e-10 and modal12["mac_min"] > 1 - 1e-9  # repeated pairs
+
+
+def test_failed_lqg_design_is_a_recorded_skip(small, monkeypatch, tmp_path):
+    model, _ = small
+
+    def fail(*args, **kwargs):
+        raise np.linalg.LinAlgError("no stabilising solution")
+
+    monkeypatch.setattr(compare_mod, "lqg_design", fail)
+    res = compare_model(model, [4], methods=["modal"], settings=CompareSettings(xi=XI, n_t=201))
+    assert res["reference"]["J_full"] is None
+    assert "no stabilising solution" in res["reference"]["J_full_note"]
+    (r,) = res["runs"]
+    assert r["closed_loop_stable"] is None and r["cl_max_re"] is None
+    assert (
+        r["closed_loop_note"] == "LQG design or loop failed: LinAlgError: no stabilising solution"
+    )
+    assert r["step_max"] > 0  # the open-loop metrics are still there
+    write_outputs(res, tmp_path, plots=True)
+    data = json.loads((tmp_path / "compare.json").read_text())
+    assert data["runs"][0]["closed_loop_stable"] is None
+    assert "Closed loop not evaluated" in (tmp_path / "compare.md").read_text()
+
+
+def test_compare_needs_positive_damping(capsys, small):
+    with pytest.raises(ModelError, match="xi > 0"):
+        CompareSettings(xi=0.0)
+    with pytest.raises(ModelError, match="xi > 0"):
+        reference(small[0], xi=0.0)
+    capsys.readouterr()
+    assert main(["compare", "paper", "--xi", "0", "--sizes", "4", "--no-plots", "-q"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "compare needs modal damping xi > 0" in err[0]

@@ -381,6 +381,11 @@ def match_modes(w2_rom: np.ndarray, w2_full: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Full modes whose ``omega^2`` agree to this relative tolerance span one eigenspace
+#: (repeated eigenvalue) for the MAC of `eigen_metrics`.
+MAC_RTOL = 1e-6
+
+
 def eigen_metrics(rom: ReducedModel, ref: Reference, model: StructuralModel, k: int = 10) -> dict:
     """Relative eigenvalue errors and MAC of the ROM's lowest ``k`` modes (one rule).
 
@@ -388,10 +393,13 @@ def eigen_metrics(rom: ReducedModel, ref: Reference, model: StructuralModel, k: 
     ``|lambda|^2`` of the poles) are matched to full modes ``j(i)`` by `match_modes`;
     the error is ``|omega*_i^2 - omega_j(i)^2| / omega_j(i)^2``, and the MAC (second
     order, M-weighted) is taken between the expanded mode ``T phi*_i`` and the full
-    mode ``phi_j(i)``. The matched error says whether the ROM's eigenvalues are true
-    eigenvalues; it does not see a skipped mode. Second-order ROMs therefore also
-    report the error by index, ``|omega*_j^2 - omega_j^2| / omega_j^2`` for ``j < k``,
-    which does.
+    mode ``phi_j(i)`` (summed over the full modes of the same eigenvalue, to
+    `MAC_RTOL`, where it is repeated: the MAC with the eigenspace).
+
+    The matched error says whether the ROM's eigenvalues are true eigenvalues; it
+    does not see a skipped mode, and a low MAC flags a pair matched by frequency only.
+    Second-order ROMs therefore also report the error by index,
+    ``|omega*_j^2 - omega_j^2| / omega_j^2`` for ``j < k``, which does.
 
     Returns
     -------
@@ -401,9 +409,10 @@ def eigen_metrics(rom: ReducedModel, ref: Reference, model: StructuralModel, k: 
         index; None for first-order ROMs), ``mac_min`` (smallest MAC of the matched
         pairs; None for first-order ROMs, which have no mode shapes).
     """
-    w2 = np.sort(rom.omega2)
-    k = int(min(k, w2.size, ref.omega2.size))
-    w2 = w2[:k]
+    order = np.argsort(rom.omega2, kind="stable")
+    k = int(min(k, order.size, ref.omega2.size))
+    order = order[:k]
+    w2 = rom.omega2[order]
     idx = match_modes(w2, ref.omega2)
     w2_ref = ref.omega2[idx]
     err = np.abs(w2 - w2_ref) / w2_ref
@@ -420,8 +429,13 @@ def eigen_metrics(rom: ReducedModel, ref: Reference, model: StructuralModel, k: 
         return out
     out["eig_err_index"] = float(np.max(np.abs(w2 - ref.omega2[:k]) / ref.omega2[:k]))
     if rom.T is not None:
-        m = mac(rom.T @ rom.Phi[:, :k], ref.Phi[:, idx], model.M)
-        out["mac_min"] = float(np.diag(m).min())
+        # MAC against the eigenspace of the matched mode: where the complete model
+        # has a repeated eigenvalue (symmetric structures) any basis of it is as good,
+        # and the sum of the MACs over its M-orthonormal modes is basis independent
+        same = np.abs(ref.omega2[None, :] - w2_ref[:, None]) <= MAC_RTOL * w2_ref[:, None]
+        cols = np.flatnonzero(same.any(axis=0))
+        m = mac(rom.T @ rom.Phi[:, order], ref.Phi[:, cols], model.M)
+        out["mac_min"] = float(min(np.sum(m * same[:, cols], axis=1).min(), 1.0))
     return out
 
 
@@ -509,7 +523,14 @@ class LQGWeights:
 
 
 def lqg_design(A, B, C, weights: LQGWeights, g0: float):
-    """LQR gain ``K`` and Kalman gain ``L`` of an LQG controller (python-control).
+    """LQR gain ``K`` and Kalman gain ``L`` of an LQG controller (scipy CARE).
+
+    Both Riccati equations are solved by `scipy.linalg.solve_continuous_are` (Schur
+    method on the balanced Hamiltonian pencil) with the output scaled to ``y / g0``,
+    the coordinates the weights are defined in: on a physically scaled model
+    (``g0 ~ 1e-7 m/N``, ``omega^2 ~ 1e7``) the unscaled weights span 30 decades and
+    slycot's ``sb02md`` (python-control's ``lqr``/``lqe``) fails, while the scaled
+    problem is of order one.
 
     Parameters
     ----------
@@ -525,14 +546,28 @@ def lqg_design(A, B, C, weights: LQGWeights, g0: float):
         ``u = -K x_hat``.
     L : ndarray, shape (n, q)
         ``x_hat' = A x_hat + B u + L (y - C x_hat)``.
-    """
-    import control
 
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If a Riccati equation has no stabilising solution (to working precision).
+    """
     p, q = B.shape[1], C.shape[0]
-    Q = (weights.q_y / g0**2) * (C.T @ C)
-    K, _, _ = control.lqr(A, B, Q, weights.r_u * np.eye(p))
-    L, _, _ = control.lqe(A, B, C, weights.w * np.eye(p), weights.v * g0**2 * np.eye(q))
-    return np.asarray(K), np.asarray(L)
+    Cs = C / g0
+    # LQR: Q = (q_y / g0^2) C'C = q_y Cs'Cs, R = r_u I
+    X = sla.solve_continuous_are(A, B, weights.q_y * (Cs.T @ Cs), weights.r_u * np.eye(p))
+    K = (B.T @ X) / weights.r_u
+    # Kalman filter of y_s = y / g0: process noise w at the actuators, sensor noise v
+    # (= v g0^2 on y); the gain on y is that on y_s divided by g0
+    P = sla.solve_continuous_are(A.T, Cs.T, weights.w * (B @ B.T), weights.v * np.eye(q))
+    L = (P @ Cs.T) / (weights.v * g0)
+    if not (np.all(np.isfinite(K)) and np.all(np.isfinite(L))):
+        raise np.linalg.LinAlgError("the LQG Riccati solutions are not finite")
+    return K, L
+
+
+#: Numerical failures of an LQG design or of its cost, recorded as a skip (not raised).
+LQG_ERRORS = (ArithmeticError, np.linalg.LinAlgError, ValueError)
 
 
 def _loop(plant, ctrl, K, L, weights: LQGWeights, g0: float):
@@ -557,15 +592,36 @@ def _damping(p: np.ndarray) -> np.ndarray:
     return -p.real / np.maximum(np.abs(p), np.finfo(float).tiny)
 
 
+def _failed_loop(exc: Exception) -> dict:
+    return {
+        "cl_max_re": None,
+        "closed_loop_stable": None,
+        "closed_loop_note": f"LQG design or loop failed: {type(exc).__name__}: "
+        + " ".join(str(exc).split()),
+        "n_residual": None,
+        "spillover": None,
+        "spill_max_re": None,
+        "J": None,
+        "J_ratio": None,
+        "poles": np.empty(0, dtype=complex),
+    }
+
+
 def closed_loop_check(
     rom_ss: tuple,
     ref: Reference,
     *,
-    n_rom: int,
     weights: LQGWeights | None = None,
     J_full: float | None = None,
 ) -> dict:
     """Design LQG on a ROM, close the loop on the complete model, judge it.
+
+    Residual modes (the spillover check) are the full modes that no ROM pole stands
+    for: the ROM's poles (``|lambda|^2``, one per complex pair) are matched one-to-one
+    to full modes by `match_modes` (Hungarian, log frequency), and the unmatched full
+    modes are residual. The same rule for every method: for modal truncation they are
+    the modes above ``N_r``; for a ROM that skips a mode or approximates a high one
+    they are the modes it really lacks.
 
     Parameters
     ----------
@@ -573,8 +629,6 @@ def closed_loop_check(
         ``(A, B, C, D)`` of the ROM (its modal state space, same damping ``xi``).
     ref : Reference
         The complete model (all N modes, the same modal damping).
-    n_rom : int
-        The ROM's size in DOF: full modes ``j >= n_rom`` are its residual modes.
     weights : LQGWeights, optional
     J_full : float, optional
         LQG cost of the controller designed on the complete model (for the ratio).
@@ -583,38 +637,50 @@ def closed_loop_check(
     -------
     dict
         ``cl_max_re`` (largest real part of the closed-loop poles), ``closed_loop_stable``,
-        ``spillover`` (largest loss of damping ratio, ``zeta_open - zeta_closed``, among
-        the residual modes; > 0 means the controller pumps energy into modes the ROM
-        does not contain; None if there are none), ``spill_max_re`` (largest real part
-        among them), ``J`` (LQG cost on the complete model, None if unstable) and
-        ``J_ratio`` = ``J / J_full`` (>= 1; None if unstable or no ``J_full``), and
+        ``n_residual`` (number of residual modes), ``spillover`` (largest loss of
+        damping ratio, ``zeta_open - zeta_closed``, among the residual modes, each
+        followed to the closed-loop pole it moved to by a one-to-one match; > 0 means
+        the controller pumps energy into modes the ROM does not contain; None if there
+        are none), ``spill_max_re`` (largest real part among them), ``J`` (LQG cost on
+        the complete model, None if unstable) and ``J_ratio`` = ``J / J_full`` (>= 1;
+        None if unstable or no ``J_full``), ``closed_loop_note`` (None, or why the
+        design failed: then ``closed_loop_stable`` and the other metrics are None), and
         ``poles`` (closed-loop poles, for plots; not JSON).
     """
     weights = weights or LQGWeights()
     A, B, C, _ = ref.ss
     Ar, Br, Cr, _ = rom_ss
-    K, L = lqg_design(Ar, Br, Cr, weights, ref.g0)
-    A_cl, B_cl, C_cl = _loop((A, B, C), (Ar, Br, Cr), K, L, weights, ref.g0)
-    poles = np.linalg.eigvals(A_cl)
+    try:
+        K, L = lqg_design(Ar, Br, Cr, weights, ref.g0)
+        A_cl, B_cl, C_cl = _loop((A, B, C), (Ar, Br, Cr), K, L, weights, ref.g0)
+        poles = np.linalg.eigvals(A_cl)
+        J = _lqg_cost(A_cl, B_cl, C_cl, poles)
+    except LQG_ERRORS as exc:
+        return _failed_loop(exc)
     scale = float(np.abs(poles).max())
     max_re = float(poles.real.max())
-    # open-loop poles of the complete model (upper half plane) matched one-to-one to
-    # closed-loop poles: how the loop moved each full mode
+    # residual modes: full modes no ROM pole is matched to
+    matched = match_modes(_pole_omega2(Ar), ref.omega2)
+    resid = np.ones(ref.omega2.size, dtype=bool)
+    resid[matched[matched >= 0]] = False
+    # open-loop poles of the complete model (upper half plane, in the order of
+    # ref.omega2) matched one-to-one to closed-loop poles: how the loop moved each mode
     p_ol = ref.poles[ref.poles.imag > 0]
-    p_ol = p_ol[np.argsort(np.abs(p_ol))]
+    p_ol = p_ol[np.argsort(np.abs(p_ol), kind="stable")]
     p_cl = poles[poles.imag >= -1e-12 * scale]
     cost = np.abs(p_cl[None, :] - p_ol[:, None]) / np.abs(p_ol)[:, None]
     rows, cols = linear_sum_assignment(cost)
-    resid = rows >= n_rom
+    moved = resid[rows]
     spill = spill_re = None
-    if resid.any():
-        spill = float(np.max(_damping(p_ol[rows[resid]]) - _damping(p_cl[cols[resid]])))
-        spill_re = float(np.max(p_cl[cols[resid]].real))
-    J = _lqg_cost(A_cl, B_cl, C_cl, poles)
+    if moved.any():
+        spill = float(np.max(_damping(p_ol[rows[moved]]) - _damping(p_cl[cols[moved]])))
+        spill_re = float(np.max(p_cl[cols[moved]].real))
     ratio = None if (J is None or J_full is None) else J / J_full
     return {
         "cl_max_re": max_re,
         "closed_loop_stable": bool(max_re < 0),
+        "closed_loop_note": None,
+        "n_residual": int(resid.sum()),
         "spillover": spill,
         "spill_max_re": spill_re,
         "J": J,
@@ -624,13 +690,19 @@ def closed_loop_check(
 
 
 def full_lqg_cost(ref: Reference, weights: LQGWeights | None = None) -> float:
-    """LQG cost of the controller designed on the complete model itself (the optimum)."""
+    """LQG cost of the controller designed on the complete model itself (the optimum).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError, ArithmeticError, ValueError
+        If the design fails numerically (`compare_model` records that as a note).
+    """
     weights = weights or LQGWeights()
     A, B, C, _ = ref.ss
     K, L = lqg_design(A, B, C, weights, ref.g0)
     J = _lqg_cost(*_loop((A, B, C), (A, B, C), K, L, weights, ref.g0))
     if J is None:  # pragma: no cover - LQG on the exact plant is stable by separation
-        raise PartcbError("the LQG loop designed on the complete model is unstable")
+        raise np.linalg.LinAlgError("the LQG loop designed on the complete model is unstable")
     return J
 
 
@@ -651,9 +723,7 @@ def evaluate(
     out.update(response_metrics(rom, ref))
     out.update(frf_metrics(rom, ref))
     if closed_loop:
-        cl = closed_loop_check(
-            rom.state_space(ref.xi), ref, n_rom=rom.n_r, weights=weights, J_full=J_full
-        )
+        cl = closed_loop_check(rom.state_space(ref.xi), ref, weights=weights, J_full=J_full)
         out["_poles"] = cl.pop("poles")
         out.update(cl)
     return out
@@ -774,6 +844,9 @@ class CompareSettings:
     band_modes: int = 10
     weights: LQGWeights = field(default_factory=LQGWeights)
 
+    def __post_init__(self) -> None:
+        check_xi(self.xi)
+
 
 def compare_model(
     model: StructuralModel,
@@ -841,9 +914,12 @@ def compare_model(
         n_t=settings.n_t,
         band_modes=settings.band_modes,
     )
-    J_full = None
+    J_full = J_full_note = None
     if model.n_dof <= FULL_DESIGN_MAX_DOF:
-        J_full = full_lqg_cost(ref, settings.weights)
+        try:
+            J_full = full_lqg_cost(ref, settings.weights)
+        except LQG_ERRORS as exc:
+            J_full_note = _failed_loop(exc)["closed_loop_note"]
     runs, skipped = [], []
     curves: dict = {"omega": ref.omega, "H_ref": ref.H, "t": ref.t, "y_ref": ref.y_step}
     curves.update(frf={}, step={}, poles={})
@@ -891,6 +967,7 @@ def compare_model(
             "h2": ref.h2,
             "g0": ref.g0,
             "J_full": J_full,
+            "J_full_note": J_full_note,
             "damping": damping_note,
         },
         "runs": runs,
@@ -925,14 +1002,16 @@ def _fmt(x, spec: str = ".2e") -> str:
 def runs_table(runs: Sequence[Mapping]) -> str:
     """The main comparison table (markdown): one row per method and size."""
     head = (
-        "| N_r | method | eig err (k) | MAC min | step err | impulse err | FRF Hinf err "
-        "| H2 err | build s | peak MB | CL max Re | CL stable | spillover | J/J_full |"
+        "| N_r | method | eig err matched (k) | eig err by index | MAC min matched | step err "
+        "| impulse err | FRF Hinf err | H2 err | build s | peak MB | CL max Re | CL stable "
+        "| spillover | J/J_full |"
     )
-    lines = [head, "|" + "---|" * 14]
+    lines = [head, "|" + "---|" * 15]
     for r in sorted(runs, key=lambda r: (r["size"], METHODS.index(r["method"]))):
         lines.append(
             f"| {r['size']} | {r['method']} | {_fmt(r['eig_err'])} ({r['eig_k']}) "
-            f"| {_fmt(r['mac_min'], '.3f')} | {_fmt(r['step_max'])} | {_fmt(r['impulse_max'])} "
+            f"| {_fmt(r.get('eig_err_index'))} | {_fmt(r['mac_min'], '.3f')} "
+            f"| {_fmt(r['step_max'])} | {_fmt(r['impulse_max'])} "
             f"| {_fmt(r['frf_err'])} | {_fmt(r['h2_err'])} | {_fmt(r['build_s'], '.3f')} "
             f"| {_fmt(r['peak_mb'], '.1f')} | {_fmt(r.get('cl_max_re'), '.2e')} "
             f"| {_fmt(r.get('closed_loop_stable'))} | {_fmt(r.get('spillover'), '.1e')} "
@@ -1070,6 +1149,12 @@ def write_outputs(res: dict, out: str | Path, plots: bool = True) -> list[str]:
     if res["skipped"]:
         md += ["", "Not applicable (left out):", ""]
         md += [f"- {s['method']} at N_r = {s['size']}: {s['reason']}" for s in res["skipped"]]
+    notes = [r for r in res["runs"] if r.get("closed_loop_note")]
+    if notes or res["reference"].get("J_full_note"):
+        md += ["", "Closed loop not evaluated:", ""]
+        if res["reference"].get("J_full_note"):
+            md.append(f"- design on the complete model (J_full): {res['reference']['J_full_note']}")
+        md += [f"- {r['method']} at N_r = {r['size']}: {r['closed_loop_note']}" for r in notes]
     (out / "compare.md").write_text("\n".join(md) + "\n")
     return ["compare.json", "compare.md", *figs]
 
