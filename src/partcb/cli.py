@@ -194,6 +194,14 @@ def _check_out_path(path: str) -> None:
         raise ModelError(f"--out {path}: no such folder {folder}")
 
 
+def _peak_rss_mb() -> float:
+    import resource
+
+    # ru_maxrss is in kilobytes on Linux (bytes on macOS)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024**2 if sys.platform == "darwin" else 1024)
+
+
 def _executor(args: argparse.Namespace):
     from .parallel import make_executor
 
@@ -439,6 +447,7 @@ def _reduce(p: argparse.ArgumentParser):
         )
         _say(args, f"lowest reduced frequencies [Hz]: {_freqs(rom.freq_hz)}")
         _say(args, "timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in times.items()))
+        _say(args, f"peak memory: {_peak_rss_mb():.0f} MB (this process; workers apart)")
         _say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
         if args.check:
             out_dir = args.check_out or os.path.splitext(args.out)[0] + "-check"
