@@ -344,6 +344,10 @@ def read_partition_file(path: str | os.PathLike, model: StructuralModel) -> Part
             f"partition file {name}: DOF {model.labels[i]} (index {i}) has no subdomain "
             f"({int((sub < 0).sum())} DOF unassigned)"
         )
+    return _file_partition(sub, name)
+
+
+def _file_partition(sub: np.ndarray, name: str) -> Partition:
     try:
         return Partition(sub, method="file")
     except ModelError as exc:
@@ -365,10 +369,7 @@ def _from_vector(vec, model: StructuralModel, vertex: np.ndarray, nv: int, name:
             f"partition file {name}: {vec.size} entries, but the model has {model.n_dof} DOF "
             f"and {nv} nodes"
         )
-    try:
-        return Partition(sub, method="file")
-    except ModelError as exc:
-        raise ModelError(f"partition file {name}: {exc}") from None
+    return _file_partition(sub, name)
 
 
 def partition_report(partition: Partition, model: StructuralModel) -> dict:
