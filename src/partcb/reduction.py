@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from typing import Literal
@@ -39,8 +39,10 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from .certify import Interior, ritz_bounds
 from .model import ModelError, PartcbError, StructuralModel, retained_dofs
 from .partition import Partition
+from .refine import DEFAULT_MAX_STEPS, refine_basis
 from .solvers import Factor, SingularMatrixError, factorize, fix_signs, lowest_modes
 
 __all__ = [
@@ -283,6 +285,12 @@ def partitioned_basis(
     free_free: Literal["auto", "error"] = "auto",
     executor: Executor | None = None,
     subdomain_modes: Sequence[SubdomainModes] | None = None,
+    tol: float | None = None,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    n_target: int | None = None,
+    cutoff_omega2: float | None = None,
+    certify: bool = True,
+    progress: Callable[[int, float], None] | None = None,
 ) -> Basis:
     """The basis ``T`` of the paper's theorem, Eq. (13), for any placement of retained DOF.
 
@@ -306,12 +314,32 @@ def partitioned_basis(
     subdomain_modes : sequence of SubdomainModes, optional
         Fixed-interface modes already computed (e.g. by `partcb.budget`) for this
         partition and retained set; ``n_modes`` must then match their counts.
+    tol : float, optional
+        Refine the modal columns (`partcb.refine.refine_basis`, solves with the same
+        ``K_oo`` factor) until every target mode has a certified relative eigenvalue
+        error ``<= tol``. None or 0: the paper's basis, bit for bit.
+    max_steps : int
+        Most refinement steps.
+    n_target : int, optional
+        Modes the tolerance applies to (default: the reduced eigenvalues at or below
+        ``cutoff_omega2``, at most the number of modal columns).
+    cutoff_omega2 : float, optional
+        The mode budget's cut-off ``omega^2`` (default: the lowest of the subdomains'
+        highest kept fixed-interface eigenvalues, up to which every subdomain is
+        represented).
+    certify : bool
+        Compute the certified error bound of every reduced eigenvalue
+        (``info["certificate"]``; one more block solve of N_r columns).
+    progress : callable, optional
+        ``progress(step, largest_bound)`` after each refinement step.
 
     Returns
     -------
     Basis
         ``T`` with columns ordered ``[q_1, s_1, q_2, s_2, ...]`` (``eta`` of Eq. 9),
-        followed by the rigid-body null-space vectors in the free-free case.
+        followed by the rigid-body null-space vectors in the free-free case. After
+        refinement the ``q`` columns hold the refined vectors, lowest first; the ``s``
+        columns are unchanged.
 
     Notes
     -----
@@ -394,8 +422,41 @@ def partitioned_basis(
     del R
     T[s_dofs, s_cols] = 1.0
     T[o, n_r:] = Z
+    is_q = np.ones(n_r + Z.shape[1], dtype=bool)
+    is_q[s_cols] = False
+    is_q[n_r:] = False
     if not keep.all():
-        T = T[:, np.concatenate([keep, np.ones(Z.shape[1], dtype=bool)])]
+        cols = np.concatenate([keep, np.ones(Z.shape[1], dtype=bool)])
+        T, is_q = T[:, cols], is_q[cols]
+    refined = certificate = None
+    if tol or certify:
+        t0 = time.perf_counter()
+        psi_cols = np.flatnonzero(~is_q)[: s_dofs.size]
+        interior = Interior.build(
+            model.K, model.M, o, s_dofs, F, shift, Psi_o=T[np.ix_(o, psi_cols)]
+        )
+        if cutoff_omega2 is None:
+            tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
+            cutoff_omega2 = min(tops) if tops else None
+        if tol:
+            refined = refine_basis(
+                T,
+                np.flatnonzero(is_q),
+                np.flatnonzero(~is_q),
+                interior,
+                lambda R: _solve_K_oo(F, K_oo, M_oo, Z, shift, R),
+                tol=tol,
+                n_target=n_target,
+                cutoff=cutoff_omega2,
+                max_steps=max_steps,
+                progress=progress,
+            )
+            T = refined.T
+            times["refine"] = time.perf_counter() - t0
+        if certify:
+            t0 = time.perf_counter()
+            certificate = _certify_basis(model, T, interior)
+            times["certify"] = time.perf_counter() - t0
     times["total"] = time.perf_counter() - tic
     info = {
         "method": "partitioned",
@@ -410,7 +471,22 @@ def partitioned_basis(
         "times_s": times,
         "subdomain_omega2": [sm.omega2.tolist() for sm in subs],
     }
+    if refined is not None:
+        info["refine"] = {"tol": float(tol), **refined.to_dict()}
+    if certificate is not None:
+        info["certificate"] = certificate
     return Basis(T, retained, info)
+
+
+def _certify_basis(model: StructuralModel, T: np.ndarray, interior: Interior) -> dict:
+    """Certified bounds of every Ritz value of ``T`` (the same pairs `project` computes)."""
+    w, Phi = sla.eigh(_congruence(model.K, T), _congruence(model.M, T))
+    b = ritz_bounds(w, T @ Phi, interior)
+    return {
+        "error_bound": b["error_bound"].tolist(),
+        "linear_bound": b["linear_bound"].tolist(),
+        "lower": b["lower"].tolist(),
+    }
 
 
 def _diag_ratio_max(K: sp.spmatrix, M: sp.spmatrix) -> float:

@@ -40,6 +40,7 @@ __all__ = [
     "lowest_modes",
     "dense_modes",
     "fix_signs",
+    "inertia",
 ]
 
 Solver = Literal["auto", "splu", "pardiso", "cholmod"]
@@ -81,7 +82,9 @@ def _check_pivots(d: np.ndarray, name: str) -> None:
 _Built = tuple[Callable[[np.ndarray], np.ndarray], "int | Callable[[], int]", "Callable | None"]
 
 
-def _build_splu(A: sp.spmatrix, name: str, definite: bool = True) -> _Built:
+def _build_splu(
+    A: sp.spmatrix, name: str, definite: bool = True, stats: dict | None = None
+) -> _Built:
     with warnings.catch_warnings():
         warnings.simplefilter("error", spla.MatrixRankWarning)
         try:
@@ -91,6 +94,10 @@ def _build_splu(A: sp.spmatrix, name: str, definite: bool = True) -> _Built:
         except (RuntimeError, spla.MatrixRankWarning) as exc:
             raise SingularMatrixError(f"{name} is singular: {exc}") from None
     u = lu.U.diagonal()
+    if stats is not None and np.array_equal(lu.perm_r, lu.perm_c):
+        # diagonal pivots only: P A P' = L U = L D L' with D = diag(U), so the signs of U_ii
+        # are the inertia (Sylvester); after an off-diagonal pivot they are not
+        stats.update(n_pos=int(np.sum(u > 0)), n_neg=int(np.sum(u < 0)), n_perturbed=0)
     # With diagonal pivoting only (perm_r == perm_c) U_ii are the LDL' pivots, whose
     # signs tell definiteness; after an off-diagonal pivot only |U_ii| means something.
     if definite:
@@ -145,7 +152,9 @@ def _pardiso_entry(ps):
     return fn
 
 
-def _build_pardiso(A: sp.spmatrix, name: str, definite: bool = True) -> _Built:
+def _build_pardiso(
+    A: sp.spmatrix, name: str, definite: bool = True, stats: dict | None = None
+) -> _Built:
     from pypardiso import PyPardisoSolver
 
     _load_mkl_rt()
@@ -197,6 +206,10 @@ def _build_pardiso(A: sp.spmatrix, name: str, definite: bool = True) -> _Built:
             raise MemoryError(f"PARDISO ran out of memory factorizing {name}")
         raise PartcbError(f"PARDISO failed on {name} with error {err}")
     nnz = int(ip[17])
+    if stats is not None and not definite:
+        # iparm(22)/(23): numbers of positive and negative pivots of the LDL' factor;
+        # iparm(14): pivots perturbed to 1e-8 (the count is for a perturbed matrix then)
+        stats.update(n_pos=int(ip[21]), n_neg=int(ip[22]), n_perturbed=int(ip[13]))
     df, da, gerr = np.zeros(n), np.zeros(n), ctypes.c_int32(0)
     ps.libmkl.pardiso_getdiag(
         ps.pt.ctypes.data_as(ctypes.c_void_p),
@@ -225,11 +238,13 @@ def _build_pardiso(A: sp.spmatrix, name: str, definite: bool = True) -> _Built:
     return solve, nnz, release
 
 
-def _build_cholmod(A: sp.spmatrix, name: str, definite: bool = True) -> _Built:
+def _build_cholmod(
+    A: sp.spmatrix, name: str, definite: bool = True, stats: dict | None = None
+) -> _Built:
     from sksparse.cholmod import CholmodError, CholmodNotPositiveDefiniteError, cholesky
 
     if not definite:  # Cholesky only: an indefinite matrix goes to LU
-        return _build_splu(A, name, definite=False)
+        return _build_splu(A, name, definite=False, stats=stats)
 
     A = sp.csc_matrix(A, dtype=np.float64)
     try:
@@ -283,7 +298,9 @@ class Factor:
         self.n = A.shape[0]
         self.name = name
         self.backend = backend
-        self._solve, self._nnz, release = _BACKENDS[backend](A, name, definite)
+        #: what the back end reports of its factor (the inertia, for an indefinite one)
+        self.stats: dict = {}
+        self._solve, self._nnz, release = _BACKENDS[backend](A, name, definite, self.stats)
         if release is not None:
             weakref.finalize(self, release)
 
@@ -332,7 +349,8 @@ def _installed(module: str) -> bool:
 
 
 #: Back ends installed in this environment, name -> builder.
-_BACKENDS: dict[str, Callable[[sp.spmatrix, str, bool], _Built]] = {"splu": _build_splu}
+_Builder = Callable[[sp.spmatrix, str, bool, "dict | None"], _Built]
+_BACKENDS: dict[str, _Builder] = {"splu": _build_splu}
 if _installed("pypardiso"):
     _BACKENDS["pardiso"] = _build_pardiso
 if _installed("sksparse"):
@@ -490,3 +508,51 @@ def lowest_modes(
     w, V = w[order], V[:, order]
     V = V / np.sqrt(np.einsum("ij,ij->j", V, M @ V))
     return w, fix_signs(V)
+
+
+def inertia(
+    A: sp.spmatrix, solver: Solver = "auto", name: str = "A"
+) -> tuple[int, int, int, str]:
+    """Inertia of a sparse symmetric matrix from an LDL' factorization (Sylvester's law).
+
+    Parameters
+    ----------
+    A : sparse matrix, shape (n, n)
+        Symmetric, possibly indefinite (``K - sigma M``).
+    solver : {"auto", "splu", "pardiso", "cholmod"}
+        PARDISO's symmetric indefinite factor reports its inertia; SuperLU's LU gives it
+        only when it pivoted on the diagonal alone (checked); CHOLMOD has no indefinite
+        factor here and hands over to SuperLU. Small matrices are counted densely.
+
+    Returns
+    -------
+    n_pos, n_neg, n_zero : int
+        Numbers of positive, negative and (numerically) zero eigenvalues.
+    backend : str
+        What counted.
+
+    Raises
+    ------
+    SingularMatrixError
+        If ``A`` is singular to working precision (the shift sits on an eigenvalue).
+    PartcbError
+        If no available back end can report the inertia of this matrix.
+    """
+    n = A.shape[0]
+    if n <= DENSE_EIG_MAX:
+        ev = sla.eigvalsh(sp.csr_matrix(A).toarray())
+        tol = 1e-13 * max(float(np.abs(ev).max()), 1e-300)
+        n_zero, n_neg = int(np.sum(np.abs(ev) <= tol)), int(np.sum(ev < -tol))
+        return n - n_zero - n_neg, n_neg, n_zero, "dense"
+    if solver == "auto":
+        solver = "pardiso" if "pardiso" in _BACKENDS else "splu"
+    tried = []
+    for backend in dict.fromkeys([solver if solver in _BACKENDS else "splu", "splu"]):
+        f = Factor(A, name=name, backend=backend, definite=False)
+        if "n_neg" in f.stats and f.stats["n_pos"] + f.stats["n_neg"] == n:
+            return f.stats["n_pos"], f.stats["n_neg"], 0, backend
+        tried.append(backend)
+    raise PartcbError(
+        f"no inertia for {name}: {', '.join(tried)} did not report one (SuperLU pivoted "
+        "off the diagonal); install PARDISO (pip install pypardiso) for Sturm counts"
+    )

@@ -1,0 +1,397 @@
+"""Certified eigenvalue errors of a reduced model, and the Sturm count that proves the index.
+
+A reduced model is a Rayleigh-Ritz approximation of the pencil ``(K, M)``: its eigenvalues
+``theta_j`` are upper bounds of the exact ``lambda_j`` (Courant-Fischer). What is left to
+bound is ``theta_j - lambda_j``. It is bounded from the Ritz residuals in the *inverted*
+pencil ``M x = mu K x`` (``mu = 1/lambda``), whose natural norm is the ``K^-1`` norm. That
+norm needs no factorization of K: with ``Psi_o = -K_oo^-1 K_os`` (the constraint columns of
+the partitioned basis) and the Guyan stiffness ``S = K_ss + K_so Psi_o``::
+
+    K^-1 y = [K_oo^-1 y_o + Psi_o a_s; a_s],    S a_s = y_s + Psi_o' y_o
+
+so the factor of ``K_oo`` that built the basis is all that is needed. It also holds for a
+singular M (massless DOF). For a free-free structure (singular K) the same is done for the
+shifted pencil ``K + alpha M`` with the shifted factor the build already holds.
+
+The bounds (see ``docs/theory.md``, "Refinement and certificates"):
+
+- residual bound: with ``y = x / ||x||_K`` and ``s = M y - mu K y``, an exact ``mu_i`` lies
+  within ``eps = ||s||_{K^-1}`` of ``mu``;
+- clusters: Ritz values whose intervals overlap are bounded together by the spectral norm
+  of their residual block (Kahan), so close or repeated frequencies get one honest bound;
+- quadratic (Kato-Temple) sharpening ``eps^2 / gap``, with the gap to the neighbouring
+  intervals: valid when every interval holds exactly the eigenvalue of its own index,
+  which is what the Sturm count (`sturm_check`) proves;
+- the bound on ``mu`` becomes one on ``lambda``: ``lambda_j >= 1 / (mu_j + e)``, and the
+  stored figure is relative, ``(theta_j - lambda_j) / lambda_j``.
+
+The Sturm count is Sylvester's law of inertia: the number of negative pivots of an
+``LDL'`` factorization of ``K - sigma M`` is the number of eigenvalues below ``sigma``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from .model import PartcbError
+from .solvers import Factor, inertia
+
+__all__ = [
+    "Interior",
+    "CertificateError",
+    "ritz_bounds",
+    "certify_rom",
+    "SturmResult",
+    "sturm_check",
+]
+
+#: A Ritz value below this fraction of the largest is a rigid-body mode (bounded absolutely).
+RIGID_RTOL = 1e-12
+
+
+class CertificateError(PartcbError, ValueError):
+    """A certificate or Sturm count cannot be computed for this reduced model."""
+
+
+@dataclass(frozen=True, eq=False)
+class Interior:
+    """The parts of the basis build that apply ``K_sigma^-1`` without factoring K.
+
+    Parameters
+    ----------
+    K, M : sparse matrix, shape (N, N)
+        The full stiffness and mass.
+    o, s : ndarray of int
+        Ordinary and retained DOF.
+    factor : Factor
+        Factorization of ``K_oo - shift * M_oo`` (the one that built T).
+    shift : float
+        The build's spectral shift: 0, or ``-alpha < 0`` for a free-free structure.
+    Psi_o : ndarray, shape (len(o), len(s))
+        ``-(K_oo - shift M_oo)^-1 (K_os - shift M_os)``; the constraint columns of the
+        basis when ``shift == 0``.
+    """
+
+    K: sp.csr_matrix
+    M: sp.csr_matrix
+    o: np.ndarray
+    s: np.ndarray
+    factor: Factor
+    shift: float
+    Psi_o: np.ndarray
+
+    @classmethod
+    def build(
+        cls,
+        K: sp.spmatrix,
+        M: sp.spmatrix,
+        o: np.ndarray,
+        s: np.ndarray,
+        factor: Factor,
+        shift: float = 0.0,
+        Psi_o: np.ndarray | None = None,
+    ) -> Interior:
+        """Assemble the operator; ``Psi_o`` is computed (one block solve) unless given."""
+        K, M = sp.csr_matrix(K), sp.csr_matrix(M)
+        if Psi_o is None or shift != 0.0:
+            K_os = (K[o][:, s] - shift * M[o][:, s]).toarray()
+            Psi_o = -factor.solve(K_os) if s.size else np.zeros((o.size, 0))
+        return cls(K, M, np.asarray(o), np.asarray(s), factor, float(shift), Psi_o)
+
+    @property
+    def n(self) -> int:
+        """Order N of the full model."""
+        return self.K.shape[0]
+
+    def _guyan(self) -> np.ndarray:
+        # the Schur complement of K_sigma on the retained DOF, a small dense SPD matrix
+        if "_S" not in self.__dict__:
+            s, o = self.s, self.o
+            K_s = self.K[s] - self.shift * self.M[s]
+            S = K_s[:, s].toarray() + K_s[:, o] @ self.Psi_o
+            object.__setattr__(self, "_S", sla.cho_factor(0.5 * (S + S.T)))
+        return self.__dict__["_S"]
+
+    def solve(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``K_sigma^-1 Y`` for a full-space block ``Y`` (N x k).
+
+        Returns
+        -------
+        V : ndarray, shape (N, k)
+            The solution.
+        A_o : ndarray, shape (len(o), k)
+            ``(K_oo - shift M_oo)^-1 Y_o``: for ``Y = M X`` this is the inverse-iteration
+            block of the refinement.
+        """
+        Y = np.asarray(Y, dtype=float)
+        A_o = self.factor.solve(np.asfortranarray(Y[self.o]))
+        V = np.zeros_like(Y)
+        V[self.o] = A_o
+        if self.s.size:
+            g = Y[self.s] + self.Psi_o.T @ Y[self.o]
+            a_s = sla.cho_solve(self._guyan(), g)
+            V[self.o] += self.Psi_o @ a_s
+            V[self.s] = a_s
+        return V, A_o
+
+
+def _clusters(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+    """Runs of consecutive intervals ``[lo_j, hi_j]`` (descending in j) that overlap."""
+    groups, start = [], 0
+    for j in range(1, lo.size):
+        if hi[j] < lo[j - 1]:  # disjoint from the run above it
+            groups.append(np.arange(start, j))
+            start = j
+    if lo.size:
+        groups.append(np.arange(start, lo.size))
+    return groups
+
+
+def ritz_bounds(
+    theta: np.ndarray,
+    X: np.ndarray,
+    interior: Interior,
+    *,
+    MX: np.ndarray | None = None,
+    V: np.ndarray | None = None,
+    gap_below: float | None = None,
+) -> dict:
+    """Certified bounds of the Ritz values ``theta`` with M-orthonormal Ritz vectors ``X``.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (k,)
+        Ritz values of ``(K, M)``, ascending, ``X' K X = diag(theta)``.
+    X : ndarray, shape (N, k)
+        The Ritz vectors, ``X' M X = I``.
+    interior : Interior
+        The ``K^-1`` operator of the build.
+    MX, V : ndarray, optional
+        ``M X`` and ``K_sigma^-1 M X`` if already computed.
+    gap_below : float, optional
+        A proven lower bound of ``lambda_{k+1}`` (e.g. the Sturm shift): lets the highest
+        Ritz value get the quadratic bound too.
+
+    Returns
+    -------
+    dict
+        ``error_bound`` (relative bound of ``(theta_j - lambda_j) / lambda_j``; absolute
+        ``/ theta_max`` for rigid-body modes), ``linear_bound`` (the same from the residual
+        bound alone, valid without the index argument), ``lower`` (certified lower bound
+        of ``lambda_j``), ``eps`` (``||s_j||_{K^-1}``), ``rigid`` (bool mask).
+    """
+    theta = np.asarray(theta, dtype=float)
+    k = theta.size
+    if k == 0:
+        z = np.zeros(0)
+        return {"error_bound": z, "linear_bound": z, "lower": z, "eps": z, "rigid": z > 0}
+    sigma = interior.shift
+    th = theta - sigma  # eigenvalues of the SPD pencil (K - sigma M, M)
+    if np.any(th <= 0):
+        raise CertificateError("a Ritz value lies below the build's shift: K is indefinite")
+    MX = interior.M @ X if MX is None else MX
+    KX = interior.K @ X - sigma * MX
+    if V is None:
+        V, _ = interior.solve(MX)
+    # The quadratic bound is about the Rayleigh quotient of X; theta (from the dense
+    # reduced eigen-solve) may differ from it by round-off, which is added back below.
+    xMx = np.einsum("ij,ij->j", X, MX)
+    rho = np.einsum("ij,ij->j", X, KX) / xMx
+    if np.any(rho <= 0):
+        raise CertificateError("a Ritz vector has no positive energy: K is indefinite")
+    # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta itself is
+    # only known to a few ulps of that (dominant for low modes of stiff models).
+    Xa = np.abs(X)
+    Ka = abs(interior.K - sigma * interior.M)
+    floor = (
+        16
+        * np.finfo(float).eps
+        * (
+            np.einsum("ij,ij->j", Xa, Ka @ Xa) / (rho * xMx)
+            + np.einsum("ij,ij->j", Xa, abs(interior.M) @ Xa) / xMx
+        )
+    )
+    th = rho
+    mu = 1.0 / th
+    R = MX / np.sqrt(xMx) - KX * (mu / np.sqrt(xMx))  # inverted-pencil residual x sqrt(th)
+    D = (V - X * mu) / np.sqrt(xMx)  # its K_sigma^-1: both small, neither a big difference
+    G = R.T @ D
+    G = 0.5 * (G + G.T) / np.sqrt(np.outer(th, th))
+    eps = np.sqrt(np.clip(np.diag(G), 0.0, None))
+    lo, hi = mu - eps, mu + eps
+    e = np.empty(k)
+    e_lin = np.empty(k)
+    groups = _clusters(lo, hi)
+    for c, idx in enumerate(groups):
+        # Kahan: the block residual norm bounds every member of a cluster
+        eps_c = float(np.sqrt(max(sla.eigvalsh(G[np.ix_(idx, idx)])[-1], 0.0)))
+        e_lin[idx] = eps_c
+        # gaps to the neighbouring clusters' intervals (mu descends as j ascends)
+        up = np.inf if c == 0 else lo[groups[c - 1]].min() - mu[idx].max()
+        if c + 1 < len(groups):
+            down = mu[idx].min() - hi[groups[c + 1]].max()
+        elif gap_below is not None and gap_below - sigma > 0:
+            down = mu[idx].min() - 1.0 / (gap_below - sigma)
+        else:
+            down = -np.inf  # the highest Ritz value: nothing proves a gap below it
+        gap = min(up, down)
+        e[idx] = min(eps_c, eps_c**2 / gap) if gap > 0 else eps_c
+    rigid = np.abs(theta) <= RIGID_RTOL * max(float(np.abs(theta).max()), 1e-300)
+    out = {}
+    for key, ee in (("error_bound", e), ("linear_bound", e_lin)):
+        # certified lower bound of lambda_j: from the Rayleigh quotient, less round-off
+        lower = (1.0 / (mu + ee)) * (1 - floor) + sigma - np.abs(theta - sigma - th)
+        absolute = theta - lower
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rel = np.where(lower > 0, absolute / lower, np.inf)
+        rel[rigid] = absolute[rigid] / float(np.abs(theta).max())
+        out[key] = rel
+        if key == "error_bound":
+            out["lower"] = lower
+    out["eps"] = eps
+    out["rigid"] = rigid
+    return out
+
+
+def certify_rom(rom, interior: Interior, *, gap_below: float | None = None) -> dict:
+    """`ritz_bounds` for every eigenvalue of a reduced model that keeps its basis ``T``.
+
+    Parameters
+    ----------
+    rom : ReducedModel
+        With ``T`` and ``Phi`` (``Phi' M* Phi = I``).
+    interior : Interior
+    gap_below : float, optional
+        See `ritz_bounds`.
+
+    Returns
+    -------
+    dict
+        As `ritz_bounds`, one entry per reduced eigenvalue (same order as ``omega2``).
+    """
+    if getattr(rom, "T", None) is None:
+        raise CertificateError("certificates need the basis T (keep_T=True / --save-T)")
+    X = rom.T @ rom.Phi
+    return ritz_bounds(rom.omega2, X, interior, gap_below=gap_below)
+
+
+@dataclass(frozen=True)
+class SturmResult:
+    """Outcome of a Sturm count ``nu(K - sigma M)``.
+
+    Attributes
+    ----------
+    sigma : float
+        The shift (an ``omega^2``).
+    n_below : int
+        Exact eigenvalues below ``sigma`` (negative pivots of the LDL' factor).
+    n_rom_below : int
+        Reduced eigenvalues below ``sigma``.
+    backend : str
+        Which factorization counted.
+    """
+
+    sigma: float
+    n_below: int
+    n_rom_below: int
+    backend: str
+
+    @property
+    def passed(self) -> bool:
+        """True if no exact eigenvalue below ``sigma`` is missing from the ROM."""
+        return self.n_below == self.n_rom_below
+
+    @property
+    def n_missing(self) -> int:
+        """Exact eigenvalues below ``sigma`` that the ROM does not have."""
+        return max(self.n_below - self.n_rom_below, 0)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable summary."""
+        return {
+            "sigma": self.sigma,
+            "n_below": self.n_below,
+            "n_rom_below": self.n_rom_below,
+            "backend": self.backend,
+            "passed": self.passed,
+        }
+
+    def summary(self) -> str:
+        """One line for the report."""
+        f = np.sqrt(max(self.sigma, 0.0)) / (2 * np.pi)
+        if self.passed:
+            return (
+                f"Sturm check passed: {self.n_below} exact modes below {f:.4g} Hz, "
+                f"all {self.n_rom_below} in the ROM ({self.backend} inertia)"
+            )
+        return (
+            f"Sturm check FAILED: {self.n_below} exact modes below {f:.4g} Hz, "
+            f"the ROM has {self.n_rom_below} ({self.n_missing} missing; {self.backend} inertia)"
+        )
+
+
+def sturm_shift(omega2: np.ndarray, lower: np.ndarray, n: int) -> float:
+    """A shift between reduced eigenvalue ``n`` and the lower bound of the next one.
+
+    Parameters
+    ----------
+    omega2 : ndarray
+        Reduced eigenvalues, ascending.
+    lower : ndarray
+        Certified lower bounds of the exact eigenvalues (`ritz_bounds`' ``lower``).
+    n : int
+        Number of reduced eigenvalues the count should confirm (1 <= n <= len(omega2)).
+
+    Returns
+    -------
+    float
+        ``sigma`` in the middle of the gap (geometric mean where both ends are positive).
+    """
+    if not 1 <= n <= omega2.size:
+        raise CertificateError(f"cannot place a Sturm shift after mode {n} of {omega2.size}")
+    a = float(omega2[n - 1])
+    if n == omega2.size:
+        return a * (1 + 1e-3) + 1e-3 * abs(a)
+    b = float(max(lower[n], a))
+    if b <= a * (1 + 1e-9):  # no proven gap: sit just above mode n
+        b = float(omega2[n])
+    return float(np.sqrt(a * b)) if a > 0 else 0.5 * (a + b)
+
+
+def sturm_check(
+    K: sp.spmatrix,
+    M: sp.spmatrix,
+    omega2: np.ndarray,
+    sigma: float,
+    *,
+    solver: str = "auto",
+) -> SturmResult:
+    """Count the exact eigenvalues below ``sigma`` and compare with the ROM's.
+
+    Parameters
+    ----------
+    K, M : sparse matrix
+        The full model's stiffness and mass.
+    omega2 : ndarray
+        The reduced eigenvalues.
+    sigma : float
+        The shift; put it in a gap of the spectrum (`sturm_shift`), never on a mode.
+    solver : str
+        Back end of the symmetric indefinite factorization (`partcb.solvers.inertia`).
+
+    Returns
+    -------
+    SturmResult
+    """
+    A = sp.csr_matrix(K - sigma * M)
+    n_pos, n_neg, n_zero, backend = inertia(A, solver=solver, name=f"K - {sigma:.6g} M")
+    if n_zero:
+        raise CertificateError(
+            f"K - sigma M is singular at sigma = {sigma:.6g}: the shift sits on an eigenvalue"
+        )
+    n_rom = int(np.sum(np.asarray(omega2) < sigma))
+    return SturmResult(float(sigma), int(n_neg), n_rom, backend)

@@ -1,0 +1,269 @@
+"""Refinement of the partitioned basis to a stated accuracy, reusing the ``K_oo`` factor.
+
+The constraint columns ``Psi = [Psi_o; I]`` of the partitioned basis span the static
+response to loads at the retained DOF, so for any vector x the inverse iteration
+``K^-1 M x`` lies in ``span{[K_oo^-1 (M x)_o; 0]} + span(Psi)``. Block Krylov iteration on
+the full pencil therefore needs nothing but solves with the ``K_oo`` factor the build
+already holds: the new block is ``W = K_oo^-1 (M X)_o`` for the current Ritz vectors X,
+Rayleigh-Ritz runs over the accumulated space plus ``Psi``, and the lowest ``n_q`` Ritz
+vectors, less their ``Psi`` part, replace the modal columns. ``T[s, q] = 0`` and
+``T[s, s] = I`` stay, so the retained DOF stay physical and the static response at them
+stays exact; N_r does not change. The lowest ``n_q`` Ritz pairs of the accumulated space
+are exactly Ritz pairs of the refined basis (it contains them and is contained in it), so
+the certificates computed during the iteration (`partcb.certify.ritz_bounds`) hold for
+the refined reduced model.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+from .certify import Interior, ritz_bounds
+
+__all__ = ["RefineResult", "refine_basis", "DEFAULT_MAX_STEPS"]
+
+#: Most Krylov steps when a tolerance is asked for.
+DEFAULT_MAX_STEPS = 8
+
+#: A new direction whose norm falls below this fraction after orthogonalisation is dropped.
+DROP_RTOL = 1e-8
+
+
+@dataclass(frozen=True, eq=False)
+class RefineResult:
+    """What the refinement did.
+
+    Attributes
+    ----------
+    T : ndarray, shape (N, N_r)
+        The refined basis (same column layout as the input basis).
+    steps : int
+        Krylov steps taken.
+    history : list of float
+        Largest bound over the target modes before each step and after the last.
+    bounds : ndarray
+        Relative bounds of the lowest Ritz values at the end (targets first).
+    n_target : int
+        Modes the tolerance applies to.
+    certified : ndarray of bool, shape (n_target,)
+        Which target modes reached the tolerance.
+    subspace_dim : int
+        Size of the accumulated Krylov space (without ``Psi``).
+    """
+
+    T: np.ndarray
+    steps: int
+    history: list = field(default_factory=list)
+    bounds: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    n_target: int = 0
+    certified: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    subspace_dim: int = 0
+
+    @property
+    def converged(self) -> bool:
+        """True if every target mode is certified to the tolerance."""
+        return bool(np.all(self.certified))
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable summary."""
+        return {
+            "steps": self.steps,
+            "history": [float(h) for h in self.history],
+            "n_target": self.n_target,
+            "converged": self.converged,
+            "uncertified_modes": [int(j) + 1 for j in np.flatnonzero(~self.certified)],
+            "subspace_dim": self.subspace_dim,
+        }
+
+
+def target_count(theta: np.ndarray, n_q: int, cutoff: float | None) -> int:
+    """Modes a tolerance applies to: the Ritz values at or below the cut-off, at most n_q.
+
+    At least one mode is targeted when there are modal columns at all.
+    """
+    if n_q == 0:
+        return 0
+    if cutoff is None:
+        return n_q
+    return int(min(max(np.sum(theta <= cutoff), 1), n_q))
+
+
+def _svqb(W: np.ndarray) -> np.ndarray:
+    """``P`` with ``W P`` orthonormal, spanning ``W`` less its dependent directions (SVQB).
+
+    The eigen-decomposition of the small Gram matrix does it with matrix products only
+    (Householder QR ran 10x slower on tall blocks here) and drops the directions whose
+    singular value falls below ``DROP_RTOL`` of the largest.
+    """
+    nrm = np.linalg.norm(W, axis=0)
+    scale = np.where(nrm > 0, 1.0 / np.where(nrm > 0, nrm, 1.0), 0.0)
+    d, V = np.linalg.eigh((W.T @ W) * np.outer(scale, scale))
+    keep = d > (DROP_RTOL**2) * max(float(d.max(initial=0.0)), 1e-300) * W.shape[1]
+    return scale[:, None] * (V[:, keep] / np.sqrt(d[keep]))
+
+
+def _orthonormalise(W: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """Columns spanning ``W`` less ``span(S)`` (``S`` orthonormal), orthonormal to both.
+
+    Block classical Gram-Schmidt twice ("twice is enough"), dropping the columns that lost
+    more than ``1 / DROP_RTOL`` of their norm (they were in ``span(S)`` and are round-off
+    now), then `_svqb`; repeated while the result is not orthogonal to ``S`` to round-off
+    (the new directions of a converging iteration are mostly in ``span(S)``, and
+    normalising what is left magnifies any remainder of it).
+    """
+    for _ in range(3):
+        nrm0 = np.linalg.norm(W, axis=0)
+        for _ in range(2):
+            W = W - S @ (S.T @ W)
+        W = W[:, np.linalg.norm(W, axis=0) > DROP_RTOL * np.maximum(nrm0, 1e-300)]
+        if W.shape[1] == 0:
+            break
+        W = W @ _svqb(W)
+        if np.abs(S.T @ W).max(initial=0.0) < 1e-12:
+            break
+    return W
+
+
+def refine_basis(
+    T: np.ndarray,
+    q_cols: np.ndarray,
+    fixed_cols: np.ndarray,
+    interior: Interior,
+    solve_oo: Callable[[np.ndarray], np.ndarray],
+    *,
+    tol: float,
+    n_target: int | None = None,
+    cutoff: float | None = None,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    block: int | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> RefineResult:
+    """Block Krylov refinement of the modal columns of a partitioned basis.
+
+    Parameters
+    ----------
+    T : ndarray, shape (N, N_r)
+        The basis of `partcb.reduction.partitioned_basis`.
+    q_cols : ndarray of int
+        Its modal columns (zero on the retained DOF): the ones refined.
+    fixed_cols : ndarray of int
+        Its constraint columns and rigid-body null-space columns: kept as they are.
+    interior : Interior
+        ``K^-1`` through the build's factor (for the certificates).
+    solve_oo : callable
+        ``K_oo^-1`` of an o-space block as the build solves it (the pseudo-inverse with
+        inertia relief for a free-free structure).
+    tol : float
+        Certified relative eigenvalue error to reach.
+    n_target : int, optional
+        The lowest ``n_target`` modes must reach the tolerance (at most ``len(q_cols)``).
+    cutoff : float, optional
+        Without ``n_target``: the modes whose first Ritz value is at or below this
+        ``omega^2`` (the mode budget's cut-off) are the target; without either, all the
+        ``len(q_cols)`` kept ones.
+    max_steps : int
+        Most Krylov steps.
+    block : int, optional
+        Ritz vectors expanded per step (default: all ``len(q_cols)`` kept ones, less the
+        converged, which are locked: they stay in the space but are not expanded again).
+    progress : callable, optional
+        Called as ``progress(step, largest_bound)`` after each step.
+
+    Returns
+    -------
+    RefineResult
+    """
+    o = interior.o
+    n_q = int(q_cols.size)
+    if n_q == 0:
+        return RefineResult(T, 0)
+    K, M = interior.K, interior.M
+    K_oo = K[o][:, o]
+    M_o = M[o]
+    M_oo = M_o[:, o]
+    Fx = T[:, fixed_cols]  # N x f: Psi and the rigid-body null space, never changed
+    KF, MF = K @ Fx, M @ Fx
+    KFF, MFF = Fx.T @ KF, Fx.T @ MF
+    U = T[o][:, q_cols]
+    S = U @ _svqb(U)
+    KS = K_oo @ S
+    KSS, MSS = S.T @ KS, S.T @ (M_oo @ S)
+    del KS
+    KSF, MSF = S.T @ KF[o], S.T @ MF[o]
+    n_exp = n_q if block is None else int(min(max(block, 1), n_q))
+    history: list[float] = []
+    steps = 0
+    while True:
+        m = S.shape[1]
+        KB = np.block([[KSS, KSF], [KSF.T, KFF]])
+        MB = np.block([[MSS, MSF], [MSF.T, MFF]])
+        theta, Y = sla.eigh(0.5 * (KB + KB.T), 0.5 * (MB + MB.T))
+        if n_target is None:
+            n_target = target_count(theta, n_q, cutoff)
+        n_target = int(min(max(n_target, 1), n_q))
+        # Ritz vectors up to the kept ones and one more (for the gap of the last target)
+        k = min(max(n_q, n_target + 1), theta.size)
+        X = np.zeros((K.shape[0], k))
+        X[o] = S @ Y[:m, :k]
+        X += Fx @ Y[m:, :k]
+        MX = M @ X
+        V, A_o = interior.solve(MX)
+        b = ritz_bounds(theta[:k], X, interior, MX=MX, V=V)
+        bound = b["error_bound"]
+        worst = float(bound[:n_target].max())
+        history.append(worst)
+        if progress is not None:
+            progress(steps, worst)
+        if worst <= tol or steps >= max_steps:
+            break
+        # lock what is certified: expand only the kept Ritz vectors still above tol
+        todo = np.flatnonzero((bound[:n_exp] > tol) & ~b["rigid"][:n_exp])
+        if interior.shift == 0.0:
+            W = A_o[:, todo]  # K_oo^-1 (M X)_o, already computed by the certificate
+        else:  # the shifted factor's solve is not K_oo^-1: K_oo W = (M X)_o needs this one
+            W = solve_oo(np.asfortranarray(MX[o][:, todo]))
+        W = _orthonormalise(W, S)
+        if W.shape[1] == 0:
+            break  # the space is invariant: nothing new to add
+        KW, MW = K_oo @ W, M_oo @ W
+        KSW, MSW = S.T @ KW, S.T @ MW
+        KSS = np.block([[KSS, KSW], [KSW.T, W.T @ KW]])
+        MSS = np.block([[MSS, MSW], [MSW.T, W.T @ MW]])
+        KSF = np.vstack([KSF, W.T @ KF[o]])
+        MSF = np.vstack([MSF, W.T @ MF[o]])
+        S = np.hstack([S, W])
+        steps += 1
+    T_new = T.copy()
+    T_new[np.ix_(o, q_cols)] = _modal_part(S, Y[:m], n_q, M_oo)
+    ok = bound[:n_target] <= tol
+    return RefineResult(T_new, steps, history, bound, n_target, ok, int(S.shape[1]))
+
+
+def _modal_part(S: np.ndarray, Y_S: np.ndarray, n_q: int, M_oo) -> np.ndarray:
+    """The lowest n_q Ritz vectors less their ``Psi`` / null-space part, M-normalised.
+
+    That part is zero on the retained DOF, so ``T[s, q] = 0`` holds. A Ritz vector that
+    lies (almost) in the span of ``Psi`` adds nothing to it and is passed over for the
+    next one, so the basis keeps full rank.
+    """
+    cand = S @ Y_S
+    nrm = np.sqrt(np.einsum("ij,ij->j", cand, M_oo @ cand))
+    chosen: list[int] = []
+    Qe = np.zeros((S.shape[0], 0))
+    for j in range(cand.shape[1]):
+        if len(chosen) == n_q:
+            break
+        if nrm[j] == 0:
+            continue
+        v = cand[:, j] - Qe @ (Qe.T @ cand[:, j])
+        if np.linalg.norm(v) > 1e-8 * np.linalg.norm(cand[:, j]):
+            chosen.append(j)
+            Qe = np.hstack([Qe, (v / np.linalg.norm(v))[:, None]])
+    Q = cand[:, chosen] / nrm[chosen]
+    if Q.shape[1] < n_q:  # cannot happen for a basis of full rank; keep the shape honest
+        raise ArithmeticError("the refined modal columns lost rank")
+    return Q

@@ -1,0 +1,174 @@
+"""Certified eigenvalue bounds and the Sturm count (issue 9, item 3)."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from _models import free_truss
+from helpers import random_model
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from partcb.certify import CertificateError, sturm_check, sturm_shift
+from partcb.partition import Partition, metis_partition
+from partcb.reduction import partitioned_basis, project
+from partcb.solvers import available_solvers, dense_modes, inertia
+from partcb.truss import paper_truss
+
+EPS = np.finfo(float).eps
+
+
+def _exact(model):
+    return dense_modes(model.K.toarray(), model.M.toarray())
+
+
+def _ref_floor(model, w, V):
+    """Round-off of the dense reference eigenvalues themselves (relative)."""
+    Va = np.abs(V)
+    return 16 * EPS * np.einsum("ij,ij->j", Va, abs(model.K) @ Va) / np.maximum(np.abs(w), 1e-300)
+
+
+def _bounds(basis):
+    c = basis.info["certificate"]
+    return np.array(c["error_bound"]), np.array(c["linear_bound"]), np.array(c["lower"])
+
+
+def _check_bounds(model, basis, rom, w, V, *, n_check=None):
+    """Per-index bounds hold below the Sturm shift that passes; nearest-eigenvalue always."""
+    eb, lin, lower = _bounds(basis)
+    th = rom.omega2
+    floor = _ref_floor(model, w, V)
+    # linear bound: an exact eigenvalue within it of every Ritz value, no index argument
+    for j in range(th.size):
+        near = np.min(np.abs(th[j] - w) / w)
+        assert near <= lin[j] * (1 + 1e-6) + floor.max(), (j, near, lin[j])
+    # per-index: theta_j >= lambda_j always (Rayleigh-Ritz); <= bound where Sturm proves
+    # the index (no exact mode missing below the shift)
+    assert np.all(th >= w[: th.size] * (1 - floor[: th.size]) - 1e-300)
+    n = th.size - 1 if n_check is None else n_check
+    sigma = sturm_shift(th, lower, n)
+    res = sturm_check(model.K, model.M, th, sigma)
+    assert res.n_below == int(np.sum(w < sigma))  # the count itself is right
+    if res.passed:
+        err = (th[:n] - w[:n]) / w[:n]
+        assert np.all(err <= eb[:n] + floor[:n]), (err / eb[:n]).max()
+    return res
+
+
+def test_truss_plain_and_refined_bounds_hold():
+    pt = paper_truss()
+    model = pt.model
+    part = Partition.from_sets(pt.subdomains, model.n_dof)
+    w, V = _exact(model)
+    for tol in (None, 1e-4, 1e-10):
+        basis = partitioned_basis(model, part, [10, 20], tol=tol)
+        rom = project(model, basis, method="partitioned")
+        res = _check_bounds(model, basis, rom, w, V, n_check=10)
+        assert res.passed  # the lowest 10 are all there, even in the paper's basis
+    # the refined bounds are tight enough to be useful (and still above the truth)
+    eb, _, _ = _bounds(basis)
+    assert eb[:10].max() < 1e-9
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(20, 60),
+    consistent=st.booleans(),
+    n_sub=st.integers(1, 4),
+    n_q=st.integers(1, 6),
+    refine=st.sampled_from([None, 1e-3, 1e-9]),
+)
+def test_random_spd_bounds_never_below_true_error(seed, n, consistent, n_sub, n_q, refine):
+    model = random_model(n, seed=seed, consistent_mass=consistent, n_in=2)
+    rng = np.random.default_rng(seed)
+    sub = rng.integers(0, n_sub, n) if n_sub > 1 else np.zeros(n, int)
+    part = Partition(np.unique(sub, return_inverse=True)[1])
+    retained = np.unique(model.B0.tocoo().row)
+    is_s = np.zeros(n, bool)
+    is_s[retained] = True
+    counts = [min(n_q, int(np.sum(~is_s[part.dofs(i)]))) for i in range(part.n_subdomains)]
+    basis = partitioned_basis(model, part, counts, tol=refine)
+    rom = project(model, basis, method="partitioned")
+    w, V = _exact(model)
+    if rom.n_r >= 2:
+        _check_bounds(model, basis, rom, w, V, n_check=max(1, min(rom.n_r - 1, sum(counts))))
+
+
+def test_clustered_spectrum_gets_one_bound():
+    # two unconnected identical trusses: every frequency is double
+    model = free_truss(6, copies=2)
+    lab = {s: i for i, s in enumerate(model.labels)}
+    n0 = model.n_dof // 2
+    clamp = [lab[f"{i}:{d}"] for i in range(4) for d in ("UX", "UY", "UZ")]
+    clamp += [c + n0 for c in clamp]
+    keep = np.setdiff1d(np.arange(model.n_dof), clamp)
+    K, M = model.K[keep][:, keep], model.M[keep][:, keep]
+    from partcb.model import StructuralModel
+
+    m2 = StructuralModel(K=K, M=M)
+    w, V = _exact(m2)
+    assert np.allclose(w[0], w[1], rtol=1e-9)  # a true double eigenvalue
+    part = metis_partition(m2, 2)
+    basis = partitioned_basis(m2, part, [8, 8], retained=np.array([0, n0 - 12]), tol=1e-8)
+    rom = project(m2, basis, method="partitioned")
+    _check_bounds(m2, basis, rom, w, V, n_check=6)
+
+
+def test_free_free_rigid_modes_bounded_absolutely():
+    model = free_truss(8)
+    lab = {s: i for i, s in enumerate(model.labels)}
+    w, V = _exact(model)
+    part = metis_partition(model, 2)
+    basis = partitioned_basis(
+        model, part, [10, 10], retained=np.array([lab["0:UX"], lab["1:UY"]]), tol=1e-8
+    )
+    rom = project(model, basis, method="partitioned")
+    eb, lin, _ = _bounds(basis)
+    assert np.all(np.isfinite(eb[:12]))
+    assert eb[:6].max() < 1e-8  # rigid: |omega^2| / omega^2_max, exactly zero modes
+    el = slice(6, 12)
+    err = (rom.omega2[el] - w[el]) / w[el]
+    assert np.all(err <= eb[el] + _ref_floor(model, w, V)[el])
+    assert eb[el].max() < 1e-6
+
+
+def test_sturm_catches_a_missing_mode():
+    pt = paper_truss()
+    model = pt.model
+    part = Partition.from_sets(pt.subdomains, model.n_dof)
+    w, V = _exact(model)
+    basis = partitioned_basis(model, part, [10, 20], tol=1e-10)
+    # remove exact mode 3 from the basis (M-orthogonal projection): the ROM cannot have it
+    T = basis.T
+    phi = V[:, [2]]
+    T_cut = T - phi @ (phi.T @ (model.M @ T))
+    U, sv, _ = np.linalg.svd(T_cut, full_matrices=False)
+    T_cut = U[:, sv > 1e-8 * sv[0]]  # the refined basis held mode 3: one direction goes
+    rom = project(model, basis.__class__(T_cut, basis.retained, {}), method="cut")
+    assert not np.isclose(rom.omega2, w[2], rtol=1e-3).any()
+    ok = project(model, basis, method="refined")
+    sigma = 0.5 * (w[9] + w[10])
+    assert sturm_check(model.K, model.M, ok.omega2, sigma).passed
+    res = sturm_check(model.K, model.M, rom.omega2, sigma)
+    assert not res.passed and res.n_missing == 1
+    assert "FAILED" in res.summary() and "1 missing" in res.summary()
+
+
+@pytest.mark.parametrize("solver", available_solvers())
+def test_inertia_matches_dense_on_every_backend(solver):
+    model = free_truss(60)  # 720 DOF: above the dense cut-off, so the back end counts
+    w, _ = _exact(model)
+    sigma = 0.5 * (w[20] + w[21])
+    A = sp.csr_matrix(model.K - sigma * model.M)
+    try:
+        n_pos, n_neg, n_zero, backend = inertia(A, solver=solver)
+    except Exception as exc:  # SuperLU may pivot off the diagonal: then it must say so
+        assert "inertia" in str(exc)
+        return
+    assert (n_neg, n_zero) == (21, 0)
+    assert n_pos == model.n_dof - 21
+
+
+def test_sturm_shift_refuses_nonsense():
+    with pytest.raises(CertificateError):
+        sturm_shift(np.array([1.0, 2.0]), np.array([1.0, 2.0]), 0)
