@@ -42,7 +42,7 @@ import scipy.sparse as sp
 from .certify import Interior, ritz_bounds
 from .model import ModelError, PartcbError, StructuralModel, retained_dofs
 from .partition import Partition
-from .refine import DEFAULT_MAX_STEPS, refine_basis
+from .refine import DEFAULT_MAX_STEPS, refine_basis, small_eigh
 from .solvers import Factor, SingularMatrixError, factorize, fix_signs, lowest_modes
 
 __all__ = [
@@ -480,7 +480,7 @@ def partitioned_basis(
 
 def _certify_basis(model: StructuralModel, T: np.ndarray, interior: Interior) -> dict:
     """Certified bounds of every Ritz value of ``T`` (the same pairs `project` computes)."""
-    w, Phi = sla.eigh(_congruence(model.K, T), _congruence(model.M, T))
+    w, Phi = small_eigh(_congruence(model.K, T), _congruence(model.M, T))
     b = ritz_bounds(w, T @ Phi, interior)
     return {
         "error_bound": b["error_bound"].tolist(),

@@ -24,7 +24,7 @@ import scipy.linalg as sla
 
 from .certify import Interior, ritz_bounds
 
-__all__ = ["RefineResult", "refine_basis", "DEFAULT_MAX_STEPS"]
+__all__ = ["RefineResult", "refine_basis", "small_eigh", "target_count", "DEFAULT_MAX_STEPS"]
 
 #: Most Krylov steps when a tolerance is asked for.
 DEFAULT_MAX_STEPS = 8
@@ -90,6 +90,18 @@ def target_count(theta: np.ndarray, n_q: int, cutoff: float | None) -> int:
     if cutoff is None:
         return n_q
     return int(min(max(np.sum(theta <= cutoff), 1), n_q))
+
+
+def small_eigh(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Dense generalized eigen-solve of a projected pencil, on one BLAS thread.
+
+    Projected pencils are a few hundred wide: threads gain nothing there, and OpenBLAS's
+    spinning threads on a busy 2-core machine made a 450 x 450 solve 30x slower.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return sla.eigh(0.5 * (K + K.T), 0.5 * (M + M.T))
 
 
 def _svqb(W: np.ndarray) -> np.ndarray:
@@ -201,7 +213,7 @@ def refine_basis(
         m = S.shape[1]
         KB = np.block([[KSS, KSF], [KSF.T, KFF]])
         MB = np.block([[MSS, MSF], [MSF.T, MFF]])
-        theta, Y = sla.eigh(0.5 * (KB + KB.T), 0.5 * (MB + MB.T))
+        theta, Y = small_eigh(KB, MB)
         if n_target is None:
             n_target = target_count(theta, n_q, cutoff)
         n_target = int(min(max(n_target, 1), n_q))
@@ -250,6 +262,11 @@ def _modal_part(S: np.ndarray, Y_S: np.ndarray, n_q: int, M_oo) -> np.ndarray:
     lies (almost) in the span of ``Psi`` adds nothing to it and is passed over for the
     next one, so the basis keeps full rank.
     """
+    cand = S @ Y_S[:, :n_q]
+    Mc = M_oo @ cand
+    nrm = np.sqrt(np.einsum("ij,ij->j", cand, Mc))
+    if np.all(nrm > 0) and np.linalg.eigvalsh(cand.T @ Mc / np.outer(nrm, nrm))[0] > 1e-12:
+        return cand / nrm  # the usual case: the lowest n_q are independent
     cand = S @ Y_S
     nrm = np.sqrt(np.einsum("ij,ij->j", cand, M_oo @ cand))
     chosen: list[int] = []
