@@ -180,8 +180,9 @@ def refine_basis(
     max_steps : int
         Most Krylov steps.
     block : int, optional
-        Ritz vectors expanded per step (default: all ``len(q_cols)`` kept ones, less the
-        converged, which are locked: they stay in the space but are not expanded again).
+        Lowest Ritz vectors expanded per step (default: the targets and a guard band of
+        half as many above them, at most ``len(q_cols)``); the certified ones among them
+        are locked: they stay in the space but are not expanded again.
     progress : callable, optional
         Called as ``progress(step, largest_bound)`` after each step.
 
@@ -206,7 +207,6 @@ def refine_basis(
     KSS, MSS = S.T @ KS, S.T @ (M_oo @ S)
     del KS
     KSF, MSF = S.T @ KF[o], S.T @ MF[o]
-    n_exp = n_q if block is None else int(min(max(block, 1), n_q))
     history: list[float] = []
     steps = 0
     while True:
@@ -217,8 +217,11 @@ def refine_basis(
         if n_target is None:
             n_target = target_count(theta, n_q, cutoff)
         n_target = int(min(max(n_target, 1), n_q))
-        # Ritz vectors up to the kept ones and one more (for the gap of the last target)
-        k = min(max(n_q, n_target + 1), theta.size)
+        if block is None:  # the targets and a guard band above them, at most the kept ones
+            block = n_target + max(8, n_target // 2)
+        n_exp = int(min(max(block, n_target), n_q, theta.size))
+        # Ritz vectors to expand, and one more than the targets (the gap of the last)
+        k = min(max(n_exp, n_target + 1), theta.size)
         X = np.zeros((K.shape[0], k))
         X[o] = S @ Y[:m, :k]
         X += Fx @ Y[m:, :k]
