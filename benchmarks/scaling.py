@@ -5,7 +5,7 @@ actuator forces on tip DOF (retained), splits it into subdomains with METIS and 
 ~100 fixed-interface modes spread evenly over them (N_r ~ 100), then measures in
 separate child processes (so each peak memory is its own):
 
-- the ROM build (``partcb.reduction.reduce``) with its per-stage times and peak memory;
+- the ROM build (``partcb.reduce``) with its per-stage times and peak memory;
 - the floor: one factorization of K_oo with the same back end, and the factor's size;
 - what a user would run instead: ``scipy.sparse.linalg.eigsh(K, k=N_r, M=M, sigma=0)``
   with the same fast solver as ``OPinv`` (factorization included), and with scipy's
@@ -85,14 +85,10 @@ def build_case(n_dof: float):
 
 
 def make_partition(model, n_sub: int):
-    """METIS if `partcb.partition.metis_partition` exists, else slabs along x."""
-    import partcb.partition as pp
+    """METIS partition into ``n_sub`` subdomains."""
+    from partcb.partition import metis_partition
 
-    if hasattr(pp, "metis_partition"):
-        return pp.metis_partition(model, n_sub)
-    x = model.node_coords[np.searchsorted(model.node_ids, model.dof_nodes), 0]
-    edges = np.quantile(x, np.linspace(0, 1, n_sub + 1)[1:-1])
-    return pp.Partition(np.searchsorted(edges, x, side="right"), method="slabs")
+    return metis_partition(model, n_sub)
 
 
 def _warm(solver: str) -> None:
@@ -114,8 +110,8 @@ def _rss_mb() -> tuple[float, float]:
 
 
 def stage_rom(n_dof, n_sub, solver, jobs):
+    from partcb.methods import reduce
     from partcb.parallel import make_executor
-    from partcb.reduction import reduce
 
     _warm(solver)  # first, so that no fork made while loading libraries copies the model
     model, shape = build_case(n_dof)
@@ -123,18 +119,6 @@ def stage_rom(n_dof, n_sub, solver, jobs):
     part = make_partition(model, n_sub or default_subdomains(model.n_dof))
     t_part = time.perf_counter() - t0
     n_modes = spread_modes(N_MODES_TOTAL, part.n_subdomains)
-    # record the size of the K_oo factor the build makes (the factor itself is freed
-    # inside reduce(); PARDISO reports its size for free)
-    import partcb.reduction as red
-
-    sizes, real = [], red.factorize
-
-    def spy(A, solver="auto", name="A"):
-        F = real(A, solver=solver, name=name)
-        sizes.append((name, F.factor_nnz))
-        return F
-
-    red.factorize = spy
     t0 = time.perf_counter()  # worker start-up (if any) is part of the build
     with make_executor(jobs) as ex:
         rom = reduce(
@@ -157,7 +141,10 @@ def stage_rom(n_dof, n_sub, solver, jobs):
         "omega2": rom.omega2[:20].tolist(),
         "peak_mem_mb": rss_self,
         "peak_mem_worker_mb": rss_child if jobs > 1 else None,
-        "factor_mb_build": next((n * 8 / 1e6 for name, n in sizes if "K_oo" in name), None),
+        # the size of the K_oo factor the build made (PARDISO reports it for free)
+        "factor_mb_build": (
+            None if rom.info["factor_nnz_K_oo"] is None else rom.info["factor_nnz_K_oo"] * 8 / 1e6
+        ),
     }
 
 
@@ -220,9 +207,9 @@ def stage_eigsh_default(n_dof, n_r):
 def stage_dask(n_dof, n_sub, solver):
     from distributed import Client, LocalCluster
 
+    from partcb.methods.partitioned import fixed_interface_modes, subdomain_eig
     from partcb.model import retained_dofs
     from partcb.parallel import make_executor
-    from partcb.reduction import _subdomain_eig, fixed_interface_modes
 
     K_w = sp.diags(np.arange(1.0, 701.0)).tocsr()
     M_w = sp.identity(700, format="csr")
@@ -249,7 +236,7 @@ def stage_dask(n_dof, n_sub, solver):
             with make_executor(dask=client) as ex:
                 # warm the workers (imports, MKL loaded) on a tiny sparse eigen-problem
                 n = 2 * n_workers
-                list(ex.map(_subdomain_eig, [K_w] * n, [M_w] * n, [1] * n, [solver] * n, [0.0] * n))
+                list(ex.map(subdomain_eig, [K_w] * n, [M_w] * n, [1] * n, [solver] * n, [0.0] * n))
                 t0 = time.perf_counter()
                 fixed_interface_modes(model, part, ret, n_modes, solver=solver, executor=ex)
                 out[f"t_sub_dask{n_workers}"] = time.perf_counter() - t0

@@ -6,8 +6,8 @@ import scipy.linalg as sla
 
 import partcb
 from partcb import ModelError, solvers
-from partcb import reduction as red
-from partcb.budget import (
+from partcb.methods import partitioned as red
+from partcb.methods.budget import (
     DEFAULT_FMAX_FACTOR,
     budget_band,
     budget_explicit,

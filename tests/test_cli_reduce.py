@@ -197,7 +197,7 @@ def test_options(tmp_path, lattice, capsys):
         capsys,
     )
     assert rc == 0, err
-    assert "below 2 x 100 Hz" in out and "capped at --max-modes 6" in out
+    assert "below 2 x 100 Hz" in out and "capped at max_modes = 6" in out
     assert sum(load_rom(tmp_path / "b.npz").settings["budget"]["n_modes"]) == 6
     # partition file and per-mode damping list
     (tmp_path / "p.txt").write_text(

@@ -8,34 +8,29 @@ import scipy.io
 import scipy.sparse as sp
 from helpers import random_model
 
-import partcb.compare as compare_mod
+import partcb.lqg as lqg_mod
 from partcb import ModelError, StructuralModel, lattice_truss
 from partcb.check import default_io
 from partcb.cli import main
-from partcb.compare import (
-    CompareSettings,
-    LQGWeights,
-    _loop,
-    _lqg_cost,
-    closed_loop_check,
-    compare_model,
+from partcb.compare import CompareSettings, compare_model, evaluate, paper_split
+from partcb.lqg import LQGWeights, closed_loop_check, full_lqg_cost, lqg_design
+from partcb.lqg import closed_loop as _loop
+from partcb.lqg import lqg_cost as _lqg_cost
+from partcb.methods import reduce
+from partcb.metrics import (
     eigen_metrics,
-    evaluate,
     frf_metrics,
-    full_lqg_cost,
     h2_inner,
-    lqg_design,
     match_modes,
     modal_form,
-    paper_split,
     reference,
     response_metrics,
     ss_response,
-    write_outputs,
 )
 from partcb.model import retained_dofs
-from partcb.reduction import Basis, project, reduce
+from partcb.report import write_outputs
 from partcb.response import modal_response
+from partcb.rom import Basis, project
 
 XI = 0.01
 
@@ -370,7 +365,7 @@ def test_failed_lqg_design_is_a_recorded_skip(small, monkeypatch, tmp_path):
     def fail(*args, **kwargs):
         raise np.linalg.LinAlgError("no stabilising solution")
 
-    monkeypatch.setattr(compare_mod, "lqg_design", fail)
+    monkeypatch.setattr(lqg_mod, "lqg_design", fail)
     res = compare_model(model, [4], methods=["modal"], settings=CompareSettings(xi=XI, n_t=201))
     assert res["reference"]["J_full"] is None
     assert "no stabilising solution" in res["reference"]["J_full_note"]

@@ -5,11 +5,13 @@ import pytest
 from _models import free_truss
 
 from partcb import solvers
-from partcb.budget import budget_total
 from partcb.cli import main
+from partcb.errors import FreeFreeError
+from partcb.methods.budget import budget_total
+from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
-from partcb.reduction import FreeFreeError, partitioned_basis, project
 from partcb.response import mac
+from partcb.rom import project
 from partcb.solvers import dense_modes
 
 
@@ -200,13 +202,13 @@ def test_shifted_solve_without_null_space_is_exact(truss):
     # if the singularity test fires on a regular K_oo (a false alarm on a very soft
     # structure), the shifted factor has no null space to deflate: the solve must still
     # return K_oo^-1 R, not (K_oo + alpha M_oo)^-1 R
-    from partcb.reduction import _mass_shift, _solve_K_oo
-    from partcb.solvers import factorize
+    from partcb.methods.partitioned import _solve_K_oo
+    from partcb.solvers import factorize, mass_shift
 
     model, _, _, lab = truss
     o = np.setdiff1d(np.arange(model.n_dof), _dofs(lab, R321))
     K, M = model.K[o][:, o], model.M[o][:, o]
-    alpha = 10 * _mass_shift(K, M)
+    alpha = 10 * mass_shift(K, M)
     F = factorize(K + alpha * M, solver="splu")
     R = np.random.default_rng(1).standard_normal((o.size, 3))
     X = _solve_K_oo(F, K, M, np.zeros((o.size, 0)), -alpha, R)

@@ -25,8 +25,8 @@ from partcb.io import (
     save_model,
     save_rom,
 )
+from partcb.methods import reduce
 from partcb.partition import Partition
-from partcb.reduction import reduce
 
 MATRICES = ("K", "M", "C", "B0", "S1", "S2")
 
@@ -419,7 +419,7 @@ def test_bad_matrices_name_the_files(tmp_path, truss, lattice):
 def test_missing_extra_names_the_pip_extra(tmp_path, truss, monkeypatch):
     f = save_model(truss, tmp_path / "m.op4")
     monkeypatch.setitem(sys.modules, "pyyeti", None)  # makes `import pyyeti` fail
-    with pytest.raises(MissingExtraError, match=r"pip install partcb\[nastran\]"):
+    with pytest.raises(MissingExtraError, match=r"pip install 'partcb\[nastran\]'"):
         load_model(f)
 
 

@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from partcb.methods.partitioned import partitioned_basis
 from partcb.parallel import ExecutorError, make_executor
 from partcb.partition import Partition
-from partcb.reduction import partitioned_basis, project
+from partcb.rom import project
 from partcb.truss import lattice_truss
 
 ROOT = Path(__file__).resolve().parents[1]

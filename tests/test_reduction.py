@@ -9,14 +9,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from partcb import paper_truss
-from partcb.partition import Partition
-from partcb.reduction import (
+from partcb.methods import reduce
+from partcb.methods.partitioned import (
     fixed_interface_modes,
     literal_basis,
     literal_matrices,
     partitioned_basis,
-    reduce,
 )
+from partcb.partition import Partition
 from partcb.response import full_modes
 
 
@@ -256,7 +256,7 @@ def test_mechanisms_are_refused_not_solved_densely():
     import scipy.sparse as sp
 
     from partcb import StructuralModel
-    from partcb.reduction import FreeFreeError
+    from partcb.errors import FreeFreeError
 
     n = 700  # above the dense threshold: the null-space search must stop, not densify
     k = np.r_[np.ones(n // 2), np.zeros(n - n // 2)]  # half the DOF have no stiffness

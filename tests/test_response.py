@@ -6,8 +6,8 @@ import scipy.signal as sig
 from scipy.integrate import solve_ivp
 
 from partcb import ModelError, paper_truss
+from partcb.methods import reduce
 from partcb.partition import Partition
-from partcb.reduction import reduce
 from partcb.response import (
     ModalSystem,
     cumulative_error,

@@ -6,16 +6,12 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from helpers import random_model
 
+from partcb.methods import reduce
+from partcb.methods.balanced import BALANCED_MAX_DOF
+from partcb.methods.modal import full_state_space
+from partcb.methods.substructure import craig_bampton_basis, interface_dofs, spread_modes
 from partcb.model import ModelError, StructuralModel
 from partcb.partition import Partition
-from partcb.reduction import reduce
-from partcb.rivals import (
-    BALANCED_MAX_DOF,
-    craig_bampton_basis,
-    full_state_space,
-    interface_dofs,
-    spread_modes,
-)
 from partcb.solvers import fix_signs
 
 
@@ -194,7 +190,7 @@ def test_balanced_truncation_hsv_and_error_bound():
     # H-infinity error bound 2 * sum of the discarded HSV, on sampled frequencies
     w_n = np.sqrt(np.abs(np.linalg.eigvals(A)))
     omega = np.unique(np.concatenate([np.geomspace(1e-2, 1e2, 3000), w_n]))
-    from partcb.compare import ss_frf
+    from partcb.metrics import ss_frf
 
     err = np.linalg.norm(ss_frf(A, B, C, D, omega) - ss_frf(Ar, Br, Cr, Dr, omega), 2, axis=(1, 2))
     bound = 2 * hsv[r:].sum()

@@ -7,8 +7,10 @@ import scipy.sparse as sp
 
 import partcb.solvers as solvers
 from partcb import truss
+from partcb.errors import FreeFreeError
+from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition
-from partcb.reduction import FreeFreeError, partitioned_basis, project
+from partcb.rom import project
 from partcb.solvers import (
     SingularMatrixError,
     available_solvers,

@@ -6,9 +6,12 @@ representation with the actuator/sensor DOF kept physical, and the interface DOF
 eliminated through the paper's theorem ``D = Km^-1 Kd T~ eta = T eta``.
 """
 
-from .io import ModelFileError, load_model, load_rom, save_model, save_rom
-from .model import ModelError, PartcbError, StructuralModel, parse_dofs, retained_dofs
+from .errors import ModelError, ModelFileError, PartcbError
+from .io import load_model, load_rom, save_model, save_rom
+from .methods import reduce
+from .model import StructuralModel, parse_dofs, retained_dofs
 from .truss import lattice_truss, paper_truss, truss_model
+from .version import __version__
 
 __all__ = [
     "ModelError",
@@ -24,5 +27,6 @@ __all__ = [
     "paper_truss",
     "truss_model",
     "lattice_truss",
+    "reduce",
+    "__version__",
 ]
-__version__ = "0.1.0"

@@ -1,6 +1,6 @@
 """Evidence that a reduced model is faithful to the full one.
 
-`check_rom` compares a reduced model (a `partcb.reduction.ReducedModel` or a ROM file
+`check_rom` compares a reduced model (a `partcb.rom.ReducedModel` or a ROM file
 read by `partcb.io.load_rom`) with the full model it came from:
 
 - the lowest ``k`` natural frequencies, reduced vs full (the full ones by a sparse
@@ -13,26 +13,24 @@ read by `partcb.io.load_rom`) with the full model it came from:
   ``K - omega^2 M``) vs reduced (the modal form of Eq. 18), sampled over a band.
 
 Results are a frozen `CheckReport` with `CheckReport.to_markdown` and
-`CheckReport.to_dict`; `plot_frf` and `plot_mac` draw it (matplotlib imported
-lazily), `write_check` writes all of it to a folder.
+`CheckReport.to_dict`; `partcb.plots.plot_check_frf` and `partcb.plots.plot_mac` draw
+it, `partcb.report.write_check` writes all of it to a folder.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
+from .errors import SingularMatrixError
 from .model import ModelError, StructuralModel
 from .response import ModalSystem, frf_full, frf_modal, mac
-from .solvers import SingularMatrixError, fix_signs, lowest_modes
+from .solvers import fix_signs, lowest_modes, mass_shift
 
 __all__ = [
     "FULL_EIG_MAX",
@@ -40,9 +38,6 @@ __all__ = [
     "CheckReport",
     "check_rom",
     "default_io",
-    "plot_frf",
-    "plot_mac",
-    "write_check",
 ]
 
 #: Above this many DOF the full eigen-solve of the check is skipped (with a notice): a
@@ -329,13 +324,11 @@ def check_rom(
             f"full eigen-solve skipped: {model.n_dof} DOF > {FULL_EIG_MAX} (FULL_EIG_MAX)"
         )
     elif full and k:
-        from .reduction import _mass_shift
-
-        shift = -_mass_shift(model.K, model.M) if rigid.any() else 0.0
+        shift = -mass_shift(model.K, model.M) if rigid.any() else 0.0
         try:
             w_full, Phi_full = lowest_modes(model.K, model.M, k, solver=solver, shift=shift)
         except SingularMatrixError:
-            shift = -_mass_shift(model.K, model.M)
+            shift = -mass_shift(model.K, model.M)
             w_full, Phi_full = lowest_modes(model.K, model.M, k, solver=solver, shift=shift)
     elif not full:
         notices.append("full eigen-solve not asked for (full=False)")
@@ -431,87 +424,3 @@ def check_rom(
         frf_low_hz=low_hz,
         notices=tuple(notices),
     )
-
-
-def plot_frf(report: CheckReport, ax=None, *, output: int = 0, input: int = 0):
-    """Overlay the full and reduced FRF magnitudes of one input -> output pair.
-
-    Parameters
-    ----------
-    report : CheckReport
-    ax : matplotlib Axes, optional
-        Where to draw (a new figure if None).
-    output, input : int
-        Which sensor and actuator.
-
-    Returns
-    -------
-    matplotlib Axes
-    """
-    if ax is None:
-        from .plots import new_axes
-
-        ax = new_axes((7, 4))
-    if report.H_full is None:
-        ax.text(0.5, 0.5, "no FRF (see notices)", ha="center", transform=ax.transAxes)
-        return ax
-    f = report.freq_hz
-    ax.semilogy(f, np.abs(report.H_full[:, output, input]), "k-", lw=1.5, label="full")
-    ax.semilogy(f, np.abs(report.H_rom[:, output, input]), "r--", lw=1.0, label="reduced")
-    ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel(f"|H| (output {output}, input {input})")
-    ax.set_title(f"FRF, undamped: N = {report.n_full} vs N_r = {report.n_r}")
-    ax.legend()
-    ax.grid(True, which="both", alpha=0.3)
-    return ax
-
-
-def plot_mac(report: CheckReport, ax=None):
-    """Draw the MAC matrix (full modes vs expanded reduced modes) as an image.
-
-    Returns
-    -------
-    matplotlib Axes
-    """
-    if ax is None:
-        from .plots import new_axes
-
-        ax = new_axes((5, 4.5))
-    if report.mac is None:
-        ax.text(0.5, 0.5, "no MAC (see notices)", ha="center", transform=ax.transAxes)
-        return ax
-    k = report.mac.shape[0]
-    im = ax.imshow(
-        report.mac,
-        vmin=0,
-        vmax=1,
-        cmap="viridis",
-        origin="upper",
-        extent=(0.5, k + 0.5, k + 0.5, 0.5),
-    )
-    ax.set_xlabel("reduced mode")
-    ax.set_ylabel("full mode")
-    ax.set_title("MAC")
-    ax.figure.colorbar(im, ax=ax)
-    return ax
-
-
-def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool = True):
-    """Write ``check.md``, ``check.json`` and (if ``plots``) ``frf.png``, ``mac.png``.
-
-    Returns
-    -------
-    list of Path
-        The files written.
-    """
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    files = [out / "check.md", out / "check.json"]
-    files[0].write_text(report.to_markdown(), encoding="utf-8")
-    files[1].write_text(json.dumps(report.to_dict(), indent=1), encoding="utf-8")
-    if plots:
-        for name, fn in (("frf.png", plot_frf), ("mac.png", plot_mac)):
-            ax = fn(report)  # constrained layout (plots.new_axes) places the colorbar
-            ax.figure.savefig(out / name, dpi=120)
-            files.append(out / name)
-    return files

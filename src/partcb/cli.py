@@ -11,7 +11,9 @@ import argparse
 import sys
 from collections.abc import Callable, Sequence
 
-from .model import PartcbError
+from .errors import EXTRAS, ModelError, PartcbError
+from .methods import METHOD_NAMES
+from .solvers import SOLVER_NAMES
 
 __all__ = ["main", "build_parser"]
 
@@ -94,7 +96,6 @@ def _model_options(p: argparse.ArgumentParser) -> None:
 
 def _load_cli_model(args: argparse.Namespace):
     from .io import load_model
-    from .model import ModelError
 
     if args.model is None and (args.stiffness is None or args.mass is None):
         raise ModelError("give --model FILE, or both --stiffness K.mtx and --mass M.mtx")
@@ -147,8 +148,6 @@ def _say(args: argparse.Namespace, text: str) -> None:
 def _parse_modes(text: str) -> int | list[int]:
     import numpy as np
 
-    from .model import ModelError
-
     try:
         modes = [int(v) for v in text.split(",") if v.strip()] if "," in text else int(text)
     except ValueError:
@@ -164,8 +163,6 @@ def _parse_modes(text: str) -> int | list[int]:
 def _parse_xi(text: str, n_r: int):
     """``--xi 0.02`` for every mode, or ``0.01,0.02,...``: the lowest modes, the last repeated."""
     import numpy as np
-
-    from .model import ModelError
 
     try:
         vals = [float(v) for v in text.split(",") if v.strip()]
@@ -184,8 +181,6 @@ def _parse_xi(text: str, n_r: int):
 
 def _check_out_path(path: str) -> None:
     import os
-
-    from .model import ModelError
 
     if not path.lower().endswith((".npz", ".mat")):
         raise ModelError(f"--out {path}: the ROM file must end in .npz or .mat")
@@ -206,6 +201,15 @@ def _executor(args: argparse.Namespace):
     from .parallel import make_executor
 
     return make_executor(jobs=args.jobs, dask=args.dask)
+
+
+def _cli_partition(args: argparse.Namespace, model):
+    """The partition of ``--partition FILE`` or of METIS with ``--subdomains N``."""
+    from .partition import metis_partition, read_partition_file
+
+    if args.partition:
+        return read_partition_file(args.partition, model)
+    return metis_partition(model, args.subdomains, seed=args.seed)
 
 
 def _freqs(freq_hz, n: int = 8) -> str:
@@ -260,7 +264,7 @@ def _reduce(p: argparse.ArgumentParser):
     )
     g.add_argument(
         "--solver",
-        choices=["auto", "splu", "pardiso", "cholmod"],
+        choices=SOLVER_NAMES,
         default="auto",
         help="sparse factorization back end (default auto)",
     )
@@ -285,8 +289,6 @@ def _reduce(p: argparse.ArgumentParser):
     o.add_argument("--quiet", "-q", action="store_true", help="no report, no progress bars")
 
     def run(args: argparse.Namespace) -> int:
-        from .model import ModelError
-
         _check_out_path(args.out)
         _parse_xi(args.xi, 1)  # bad values fail before any work
         if args.modes is not None:
@@ -299,35 +301,25 @@ def _reduce(p: argparse.ArgumentParser):
             raise ModelError(f"--fmax-hz must be positive, got {args.fmax_hz}")
         if args.jobs < 1:
             raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
-        stages = _Stages(args, ["load", "partition", "mode budget", "basis T", "project", "save"])
+        stages = _Stages(args, ["load", "partition", "reduce", "save"])
         try:
-            return _reduce_run(args, stages)
+            model, rom, times = _reduce_run(args, stages)
         finally:
             stages.close()
+        _report(args, model, rom, times)
+        return 0
 
-    def _reduce_run(args: argparse.Namespace, stages: _Stages) -> int:
-        import os
+    def _reduce_run(args: argparse.Namespace, stages: _Stages):
         import time
 
         import numpy as np
 
-        from .budget import (
-            DEFAULT_FMAX_FACTOR,
-            budget_band,
-            budget_explicit,
-            budget_total,
-            format_budget,
-        )
-        from .check import check_rom, default_io, write_check
+        from .check import default_io
         from .io import save_rom
-        from .model import ModelError, retained_dofs
-        from .partition import (
-            format_partition_report,
-            metis_partition,
-            partition_report,
-            read_partition_file,
-        )
-        from .reduction import partitioned_basis, project
+        from .methods import reduce
+        from .methods.budget import format_budget
+        from .model import retained_dofs
+        from .partition import format_partition_report, partition_report
 
         times: dict[str, float] = {}
         tic = time.perf_counter()
@@ -354,58 +346,39 @@ def _reduce(p: argparse.ArgumentParser):
         )
 
         t0 = time.perf_counter()
-        if args.partition:
-            partition = read_partition_file(args.partition, model)
-        else:
-            partition = metis_partition(model, args.subdomains, seed=args.seed)
+        partition = _cli_partition(args, model)
         times["partition"] = time.perf_counter() - t0
         stages.next()
         prep = partition_report(partition, model)
         _say(args, format_partition_report(prep))
 
-        progress = _progress(args)
+        if args.fmax_hz is not None:
+            budget_kw = {
+                "fmax_hz": args.fmax_hz,
+                "fmax_factor": args.fmax_factor,
+                "max_modes": args.max_modes,
+            }
+        else:
+            budget_kw = {"n_modes": _parse_modes(args.modes)}
         with _executor(args) as executor:
             t0 = time.perf_counter()
-            kw = {"solver": args.solver, "executor": executor, "progress": progress}
-            if args.fmax_hz is not None:
-                factor = DEFAULT_FMAX_FACTOR if args.fmax_factor is None else args.fmax_factor
-                budget = budget_band(
-                    model,
-                    partition,
-                    retained,
-                    args.fmax_hz,
-                    factor=factor,
-                    max_modes=args.max_modes,
-                    **kw,
-                )
-            else:
-                modes = _parse_modes(args.modes)
-                if isinstance(modes, list):
-                    budget = budget_explicit(model, partition, retained, modes)
-                else:
-                    budget = budget_total(model, partition, retained, modes, **kw)
-            times["budget"] = time.perf_counter() - t0
-            stages.next()
-            _say(args, format_budget(budget))
-            t0 = time.perf_counter()
-            basis = partitioned_basis(
+            rom = reduce(
                 model,
-                partition,
-                budget.n_modes,
+                partition=partition,
                 retained=retained,
                 solver=args.solver,
                 free_free="auto" if args.free_free else "error",
                 executor=executor,
-                subdomain_modes=budget.modes,
+                progress=_progress(args),
+                **budget_kw,
             )
-            times["basis"] = time.perf_counter() - t0
+            times["reduce"] = time.perf_counter() - t0
             stages.next()
-        t0 = time.perf_counter()
-        rom = project(model, basis, method="partitioned", keep_T=True)
-        times["project"] = time.perf_counter() - t0
-        stages.next()
+        info = rom.info
+        budget = info["budget"]
+        _say(args, format_budget(budget))
         xi = _parse_xi(args.xi, rom.n_r)
-        info = basis.info
+        times.update({k: v for k, v in info["times_s"].items() if k != "total"})
         settings = {
             "command": "reduce",
             "files": {
@@ -417,31 +390,42 @@ def _reduce(p: argparse.ArgumentParser):
             "default_inputs": not given_io[0],
             "default_outputs": not given_io[1],
             "partition": prep,
-            "budget": budget.to_dict(),
+            "budget": budget,
             "xi": np.asarray(xi).tolist(),
             "solver": info.get("solver"),
             "free_free": "auto" if args.free_free else "error",
             "n_rigid_null": info.get("n_rigid_null", 0),
             "n_dropped_rigid": info.get("n_dropped_rigid", 0),
             "shift": info.get("shift", 0.0),
+            "times_s": times,
         }
         t0 = time.perf_counter()
         save_rom(rom, args.out, xi=xi, include_T=args.save_T, settings=settings)
         times["save"] = time.perf_counter() - t0
         stages.next()
-        stages.close()
-        settings["times_s"] = times
+        return model, rom, times
+
+    def _report(args: argparse.Namespace, model, rom, times: dict) -> None:
+        import os
+
+        import numpy as np
+
+        from .check import check_rom
+        from .report import write_check
+        from .solvers import is_rigid
+
+        info = rom.info
         if info.get("n_rigid_null"):
             _say(
                 args,
                 f"free-free: K_oo is singular; mass-shifted factorization (alpha = "
                 f"{-info['shift']:.3g}), {info['n_rigid_null']} rigid-body vectors added to T",
             )
-        n_rig = int(np.sum(np.abs(rom.omega2) <= 1e-8 * np.abs(rom.omega2).max()))
+        n_rig = int(np.sum(is_rigid(rom.omega2)))
         _say(
             args,
-            f"ROM: N_r = {rom.n_r} ({budget.total - info.get('n_dropped_rigid', 0)} modes + "
-            f"{retained.size} retained"
+            f"ROM: N_r = {rom.n_r} ({info['budget']['total'] - info.get('n_dropped_rigid', 0)} "
+            f"modes + {rom.retained.size} retained"
             + (f" + {info['n_rigid_null']} rigid" if info.get("n_rigid_null") else "")
             + f"), {n_rig} rigid-body modes",
         )
@@ -451,11 +435,10 @@ def _reduce(p: argparse.ArgumentParser):
         _say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
         if args.check:
             out_dir = args.check_out or os.path.splitext(args.out)[0] + "-check"
-            rep = check_rom(model, rom, solver=args.solver, progress=progress)
+            rep = check_rom(model, rom, solver=args.solver, progress=_progress(args))
             write_check(rep, out_dir)
             _say(args, "\n" + rep.to_markdown())
             _say(args, f"wrote {out_dir}/ (check.md, check.json, frf.png, mac.png)")
-        return 0
 
     return run
 
@@ -469,15 +452,15 @@ def _check(p: argparse.ArgumentParser):
     p.add_argument("--n-freq", type=int, default=200, help="FRF samples (default 200)")
     p.add_argument("--band-hz", metavar="LO,HI", help="FRF band [Hz] (default 0-1.5 f_k)")
     p.add_argument("--no-full", action="store_true", help="skip the full eigen-solve")
-    p.add_argument("--solver", choices=["auto", "splu", "pardiso", "cholmod"], default="auto")
+    p.add_argument("--solver", choices=SOLVER_NAMES, default="auto")
     p.add_argument("--out", metavar="DIR", help="write check.md/json and PNG plots here")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
 
     def run(args: argparse.Namespace) -> int:
-        from .check import check_rom, write_check
+        from .check import check_rom
         from .io import load_rom
-        from .model import ModelError
+        from .report import write_check
 
         band = None
         if args.band_hz:
@@ -523,7 +506,7 @@ def _compare(p: argparse.ArgumentParser):
     g.add_argument("--sizes", metavar="N,N,..", help="reduced sizes (paper default 4,10,34)")
     g.add_argument(
         "--methods",
-        default="partitioned,modal,modal_static,guyan,craig_bampton,balanced",
+        default=",".join(METHOD_NAMES),
         metavar="M,M,..",
         help="methods to run (default all)",
     )
@@ -540,7 +523,7 @@ def _compare(p: argparse.ArgumentParser):
     g.add_argument("--k", type=int, default=10, help="lowest modes compared (default 10)")
     g.add_argument("--tf", type=float, metavar="S", help="response window [s]")
     g.add_argument("--q-y", type=float, default=10.0, help="LQG output weight (default 10)")
-    g.add_argument("--solver", choices=["auto", "splu", "pardiso", "cholmod"], default="auto")
+    g.add_argument("--solver", choices=SOLVER_NAMES, default="auto")
     p.add_argument("--out", default="partcb-compare", metavar="DIR", help="output folder")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
@@ -551,9 +534,9 @@ def _compare(p: argparse.ArgumentParser):
             LQGWeights,
             compare_model,
             compare_paper,
-            write_outputs,
         )
-        from .model import ModelError, retained_dofs
+        from .model import retained_dofs
+        from .report import write_outputs
 
         if args.source == "paper" and (args.model or args.stiffness or args.mass):
             raise ModelError("give either 'paper' or a model (--model / --stiffness --mass)")
@@ -582,17 +565,13 @@ def _compare(p: argparse.ArgumentParser):
             )
         else:
             from .check import default_io
-            from .partition import metis_partition, read_partition_file
 
             model = _load_cli_model(args)
             retained = retained_dofs(model, args.retain)
             if retained.size == 0:
                 raise ModelError("nothing to retain: give --retain DOFS or --inputs B0")
             model = default_io(model, retained)
-            if args.partition:
-                partition = read_partition_file(args.partition, model)
-            else:
-                partition = metis_partition(model, args.subdomains, seed=args.seed)
+            partition = _cli_partition(args, model)
             res = compare_model(
                 model,
                 sizes,
@@ -616,7 +595,7 @@ def _compare(p: argparse.ArgumentParser):
 # ---------------------------------------------------------------- entry point
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``partcb`` command."""
-    from . import __version__
+    from .version import __version__
 
     parser = argparse.ArgumentParser(
         prog="partcb",
@@ -631,22 +610,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-#: Optional packages and the extra that brings each.
-_EXTRAS = {
-    "control": "control",
-    "slycot": "control",
-    "pymetis": "metis",
-    "h5py": "hdf5",
-    "pyyeti": "nastran",
-    "ansys": "ansys",
-    "pypardiso": "fast",
-    "sksparse": "cholmod",
-    "dask": "dask",
-    "distributed": "dask",
-    "matplotlib": "all",
-}
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``partcb`` command; returns the exit status."""
     parser = build_parser()
@@ -657,7 +620,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"partcb {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:  # an optional extra is not installed
-        extra = _EXTRAS.get((exc.name or "").split(".")[0], "all")
+        extra = EXTRAS.get((exc.name or "").split(".")[0], "all")
         print(
             f"partcb {args.command}: error: this needs the optional package {exc.name!r}: "
             f"pip install 'partcb[{extra}]'",

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .errors import ModelError, PartcbError
+
 __all__ = [
     "PartcbError",
     "ModelError",
@@ -23,14 +25,6 @@ __all__ = [
 
 #: Directions of the usual six nodal DOF, in their conventional order.
 DIRECTIONS = ("UX", "UY", "UZ", "RX", "RY", "RZ")
-
-
-class PartcbError(Exception):
-    """Base class of all errors partcb raises on purpose."""
-
-
-class ModelError(PartcbError, ValueError):
-    """A model matrix, label or option is invalid."""
 
 
 def _as_csr(A, name: str) -> sp.csr_matrix:

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .methods import reduce
 from .partition import Partition
-from .reduction import reduce
 from .response import (
     cumulative_error,
     direct_superposition,

@@ -1,6 +1,6 @@
 """Executors for the independent per-subdomain work: serial, local processes, or Dask.
 
-`partcb.reduction.fixed_interface_modes` ships one small, picklable task per subdomain
+`partcb.methods.partitioned.fixed_interface_modes` ships one small, picklable task per subdomain
 (its sparse ``k_i^o`` and ``m_i^o`` blocks, the mode count, the solver name) through an
 executor's ``map`` and gets the eigenpairs back in subdomain order. `make_executor`
 gives the executor a user asked for:
@@ -22,16 +22,12 @@ from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
 
-from .model import ModelError, PartcbError
+from .errors import ExecutorError, ModelError
 
 __all__ = ["ExecutorError", "make_executor", "limit_threads"]
 
 #: Environment variables read by BLAS/OpenMP/MKL libraries when they load.
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-
-
-class ExecutorError(PartcbError, RuntimeError):
-    """A parallel executor could not be started (e.g. no Dask scheduler at the address)."""
 
 
 def limit_threads(n_threads: int) -> None:

@@ -5,9 +5,13 @@ matplotlib is imported lazily so that the numerical core does not need it.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
+
+from .methods import METHOD_NAMES
+from .metrics import sigma_max
 
 __all__ = [
     "new_axes",
@@ -17,6 +21,12 @@ __all__ = [
     "balance_plot",
     "truss_plot",
     "save",
+    "plot_check_frf",
+    "plot_mac",
+    "plot_errors",
+    "plot_frf",
+    "plot_poles",
+    "compare_figures",
 ]
 
 
@@ -252,3 +262,161 @@ def truss_plot(
     if title:
         ax.set_title(title)
     return ax
+
+
+# ------------------------------------------------------------- check
+def plot_check_frf(report, ax=None, *, output: int = 0, input: int = 0):
+    """Overlay the full and reduced FRF magnitudes of one input -> output pair.
+
+    Parameters
+    ----------
+    report : partcb.check.CheckReport
+    ax : matplotlib Axes, optional
+        Where to draw (a new figure if None).
+    output, input : int
+        Which sensor and actuator.
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    if ax is None:
+        ax = new_axes((7, 4))
+    if report.H_full is None:
+        ax.text(0.5, 0.5, "no FRF (see notices)", ha="center", transform=ax.transAxes)
+        return ax
+    f = report.freq_hz
+    ax.semilogy(f, np.abs(report.H_full[:, output, input]), "k-", lw=1.5, label="full")
+    ax.semilogy(f, np.abs(report.H_rom[:, output, input]), "r--", lw=1.0, label="reduced")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(f"|H| (output {output}, input {input})")
+    ax.set_title(f"FRF, undamped: N = {report.n_full} vs N_r = {report.n_r}")
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    return ax
+
+
+def plot_mac(report, ax=None):
+    """Draw the MAC matrix (full modes vs expanded reduced modes) as an image.
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    if ax is None:
+        ax = new_axes((5, 4.5))
+    if report.mac is None:
+        ax.text(0.5, 0.5, "no MAC (see notices)", ha="center", transform=ax.transAxes)
+        return ax
+    k = report.mac.shape[0]
+    im = ax.imshow(
+        report.mac,
+        vmin=0,
+        vmax=1,
+        cmap="viridis",
+        origin="upper",
+        extent=(0.5, k + 0.5, k + 0.5, 0.5),
+    )
+    ax.set_xlabel("reduced mode")
+    ax.set_ylabel("full mode")
+    ax.set_title("MAC")
+    ax.figure.colorbar(im, ax=ax)
+    return ax
+
+
+# ------------------------------------------------------------- compare
+# ------------------------------------------------------------------- plots
+def plot_errors(runs: Sequence[Mapping], metric: str = "eig_err", *, ax=None):
+    """Error ``metric`` vs reduced size, one line per method (log scale)."""
+    ax = ax or new_axes()
+    for k, m in enumerate(METHOD_NAMES):
+        rs = sorted(
+            (r for r in runs if r["method"] == m and r.get(metric) is not None),
+            key=lambda r: r["size"],
+        )
+        if rs:
+            ax.semilogy(
+                [r["size"] for r in rs],
+                [max(r[metric], 1e-16) for r in rs],
+                "o-",
+                color=f"C{k}",
+                label=m,
+            )
+    ax.set_xlabel("reduced size N_r")
+    ax.set_ylabel(metric.replace("_", " "))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    return ax
+
+
+def plot_frf(
+    omega: np.ndarray,
+    H_ref: np.ndarray,
+    curves: Mapping[str, np.ndarray],
+    *,
+    ax=None,
+    title: str = "",
+):
+    """FRF magnitude (largest singular value) of the reference and of each ROM."""
+    ax = ax or new_axes()
+    f = omega / (2 * np.pi)
+    ax.semilogy(f, sigma_max(H_ref), color="k", lw=2.0, label="complete model")
+    for k, (label, H) in enumerate(curves.items()):
+        ax.semilogy(f, sigma_max(H), color=f"C{k}", lw=1.0, label=label)
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel(r"$\sigma_{max}(H)$")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small")
+    return ax
+
+
+def plot_poles(
+    poles: Mapping[str, np.ndarray],
+    *,
+    open_loop: np.ndarray | None = None,
+    ax=None,
+    title: str = "",
+):
+    """Closed-loop pole map (upper half plane, symmetric-log real axis)."""
+    ax = ax or new_axes()
+    if open_loop is not None:
+        p = open_loop[open_loop.imag >= 0]
+        ax.plot(p.real, p.imag, "o", mfc="none", color="k", ms=6, label="open loop (complete)")
+    for k, (label, p) in enumerate(poles.items()):
+        p = p[p.imag >= 0]
+        ax.plot(p.real, p.imag, "x", color=f"C{k}", ms=4, label=label)
+    ax.axvline(0.0, color="r", lw=0.8)
+    ax.set_xscale("symlog", linthresh=1e-3)
+    ax.set_xlabel("Re(s) [1/s]")
+    ax.set_ylabel("Im(s) [rad/s]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    return ax
+
+
+def compare_figures(res: Mapping, out: Path) -> list[str]:
+    """Write the PNG figures of a `partcb.compare.compare_model` result into ``out``."""
+    names = []
+    runs = res["runs"]
+    for metric in ("eig_err", "step_max", "frf_err"):
+        ax = plot_errors(runs, metric, ax=new_axes())
+        ax.set_title(f"{metric.replace('_', ' ')} vs reduced size")
+        save(ax, out / f"error_{metric}.png")
+        names.append(f"error_{metric}.png")
+    c = res["_curves"]
+    for size in sorted({s for _, s in c["frf"]}):
+        frf = {m: H for (m, s), H in c["frf"].items() if s == size}
+        ax = plot_frf(c["omega"], c["H_ref"], frf, ax=new_axes(), title=f"FRF at N_r = {size}")
+        save(ax, out / f"frf_{size}.png")
+        poles = {m: p for (m, s), p in c["poles"].items() if s == size}
+        ax = plot_poles(
+            poles,
+            open_loop=c["poles_open"],
+            ax=new_axes(),
+            title=f"closed-loop poles (LQG on the ROM, complete plant), N_r = {size}",
+        )
+        save(ax, out / f"poles_{size}.png")
+        names += [f"frf_{size}.png", f"poles_{size}.png"]
+    return names

@@ -10,7 +10,7 @@ subdomain blocks):
 
 ``"auto"`` takes the first available in that order. Every back end solves a block of
 right-hand sides in one call and raises `SingularMatrixError` on a singular or
-indefinite matrix, which the free-free detection of `partcb.reduction` relies on.
+indefinite matrix, which the free-free detection of `partcb.methods.partitioned` relies on.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .model import ModelError, PartcbError
+from .errors import ModelError, PartcbError, SingularMatrixError
 
 __all__ = [
     "SingularMatrixError",
@@ -40,9 +40,22 @@ __all__ = [
     "lowest_modes",
     "dense_modes",
     "fix_signs",
+    "mass_shift",
+    "is_rigid",
+    "SOLVER_NAMES",
+    "RIGID_RTOL",
 ]
 
 Solver = Literal["auto", "splu", "pardiso", "cholmod"]
+
+#: The factorization back ends, fastest first (``"auto"`` takes the first installed).
+BACKEND_NAMES: tuple[str, ...] = ("pardiso", "cholmod", "splu")
+
+#: What ``solver=`` / ``--solver`` accept.
+SOLVER_NAMES: tuple[str, ...] = ("auto", *BACKEND_NAMES)
+
+#: An eigenvalue is rigid-body (zero) when ``|omega^2| <= RIGID_RTOL * max |omega^2|``.
+RIGID_RTOL = 1e-8
 
 #: Below this size an eigen-problem is solved densely (LAPACK is faster and exact there).
 DENSE_EIG_MAX = 600
@@ -55,10 +68,6 @@ SINGLE_THREAD_MAX = 50_000
 
 #: A pivot below this fraction of the largest one means "singular to working precision".
 PIVOT_RTOL = 1e-13
-
-
-class SingularMatrixError(PartcbError, ArithmeticError):
-    """A matrix that must be positive definite is singular or indefinite."""
 
 
 def _check_pivots(d: np.ndarray, name: str) -> None:
@@ -298,6 +307,11 @@ class Factor:
             self._nnz = self._nnz()
         return self._nnz
 
+    @property
+    def known_nnz(self) -> int | None:
+        """`factor_nnz` where the back end has it already (PARDISO), else None (no copy)."""
+        return None if callable(self._nnz) else self._nnz
+
     def solve(self, B: np.ndarray) -> np.ndarray:
         """Solve ``A X = B`` for a vector or a block of right-hand sides, in one call.
 
@@ -341,7 +355,7 @@ if _installed("sksparse"):
 
 def available_solvers() -> list[str]:
     """Names of the factorization back ends usable here, fastest first."""
-    return [s for s in ("pardiso", "cholmod", "splu") if s in _BACKENDS]
+    return [s for s in BACKEND_NAMES if s in _BACKENDS]
 
 
 def factorize(
@@ -372,8 +386,8 @@ def factorize(
     """
     if solver == "auto":
         solver = available_solvers()[0]  # type: ignore[assignment]
-    if solver not in ("splu", "pardiso", "cholmod"):
-        raise ModelError(f"unknown solver {solver!r}; choose from auto, splu, pardiso, cholmod")
+    if solver not in BACKEND_NAMES:
+        raise ModelError(f"unknown solver {solver!r}; choose from {', '.join(SOLVER_NAMES)}")
     if solver not in _BACKENDS:
         extra = {"pardiso": "pip install pypardiso", "cholmod": "pip install 'scikit-sparse<0.5'"}
         warnings.warn(
@@ -490,3 +504,33 @@ def lowest_modes(
     w, V = w[order], V[:, order]
     V = V / np.sqrt(np.einsum("ij,ij->j", V, M @ V))
     return w, fix_signs(V)
+
+
+def mass_shift(K: sp.spmatrix, M: sp.spmatrix) -> float:
+    """A small ``alpha`` making ``K + alpha M`` positive definite for singular PSD ``K``.
+
+    ``1e-6`` times the median diagonal ratio ``K_jj / M_jj``: far below the elastic
+    spectrum, far above round-off.
+    """
+    d = K.diagonal() / np.maximum(M.diagonal(), np.finfo(float).tiny)
+    return 1e-6 * float(np.median(d[np.isfinite(d) & (d > 0)]))
+
+
+def is_rigid(omega2: np.ndarray, scale: float | None = None) -> np.ndarray:
+    """Which eigenvalues are rigid-body ones: ``|omega^2| <= RIGID_RTOL * scale``.
+
+    Parameters
+    ----------
+    omega2 : ndarray
+        Eigenvalues ``omega^2``.
+    scale : float, optional
+        The size of the spectrum they belong to (default ``max |omega2|``).
+
+    Returns
+    -------
+    ndarray of bool
+    """
+    w = np.abs(np.asarray(omega2, dtype=float))
+    if scale is None:
+        scale = float(w.max(initial=0.0))
+    return w <= RIGID_RTOL * scale

@@ -11,7 +11,7 @@ Three rules, each returning a `ModeBudget` that says which rule chose what:
   Craig-Bampton rule), with an optional total cap.
 
 The automatic rules solve the subdomain eigenproblems; the modes they keep are
-returned in `ModeBudget.modes` so that `partcb.reduction.partitioned_basis`
+returned in `ModeBudget.modes` so that `partcb.methods.partitioned.partitioned_basis`
 (``subdomain_modes=``) does not solve them again.
 """
 
@@ -24,9 +24,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import ModelError, StructuralModel
-from .partition import Partition
-from .reduction import SubdomainModes, _subdomain_eig
+from .. import solvers
+from ..errors import ModelError
+from ..model import StructuralModel, retained_dofs
+from ..partition import Partition
+from ..rom import Basis
+from .partitioned import SubdomainModes, partitioned_basis, subdomain_eig
 
 __all__ = [
     "DEFAULT_FMAX_FACTOR",
@@ -35,6 +38,8 @@ __all__ = [
     "budget_total",
     "budget_band",
     "format_budget",
+    "mode_budget",
+    "budgeted_basis",
 ]
 
 #: Default ``factor`` of the band rule: keep fixed-interface modes below 1.5 x f_max.
@@ -174,7 +179,7 @@ class _Eig:
         ]
         if self.executor is None:
             it = (
-                _subdomain_eig(Ki, Mi, k, self.solver, 0.0)
+                subdomain_eig(Ki, Mi, k, self.solver, 0.0)
                 for (Ki, Mi), (_, k) in zip(args, todo, strict=True)
             )
             if self.progress is not None:
@@ -183,7 +188,7 @@ class _Eig:
         else:
             results = list(
                 self.executor.map(
-                    _subdomain_eig,
+                    subdomain_eig,
                     [a[0] for a in args],
                     [a[1] for a in args],
                     [k for _, k in todo],
@@ -205,9 +210,8 @@ class _Eig:
 
 def _dense_first(n_o: Sequence[int], guess: Sequence[int]) -> list[int]:
     # small subdomains are solved densely anyway: take all their modes at once
-    from .solvers import DENSE_EIG_MAX
-
-    return [n if n <= DENSE_EIG_MAX else min(n, g) for n, g in zip(n_o, guess, strict=True)]
+    # read at call time: tests lower the threshold
+    return [n if n <= solvers.DENSE_EIG_MAX else min(n, g) for n, g in zip(n_o, guess, strict=True)]
 
 
 def _lowest(res: Sequence[tuple[np.ndarray, np.ndarray]], total: int):
@@ -385,27 +389,148 @@ def budget_band(
     )
 
 
-def format_budget(budget: ModeBudget) -> str:
-    """One or two lines saying which rule chose which modes (for the CLI report)."""
-    counts = ", ".join(map(str, budget.n_modes))
-    if budget.rule == "explicit":
-        head = f"mode budget (explicit): n_iq = {counts} (total {budget.total})"
-    elif budget.rule == "total":
+def format_budget(budget: ModeBudget | dict) -> str:
+    """One or two lines saying which rule chose which modes (for reports).
+
+    Takes a `ModeBudget` or its `ModeBudget.to_dict` (as in ``ReducedModel.info["budget"]``).
+    """
+    b = budget.to_dict() if isinstance(budget, ModeBudget) else budget
+    counts = ", ".join(map(str, b["n_modes"]))
+    if b["rule"] == "explicit":
+        head = f"mode budget (explicit): n_iq = {counts} (total {b['total']})"
+    elif b["rule"] == "total":
         head = (
-            f"mode budget (total {budget.requested}, lowest fixed-interface modes over all "
+            f"mode budget (total {b['requested']}, lowest fixed-interface modes over all "
             "subdomains, common cut-off "
-            + ("none" if budget.cutoff_hz is None else f"{budget.cutoff_hz:.4g} Hz")
+            + ("none" if b["cutoff_hz"] is None else f"{b['cutoff_hz']:.4g} Hz")
             + f"): n_iq = {counts}"
         )
     else:
         head = (
-            f"mode budget (band: fixed-interface modes below {budget.factor:g} x "
-            f"{budget.fmax_hz:g} Hz = {budget.factor * budget.fmax_hz:.4g} Hz): n_iq = {counts} "
-            f"(total {budget.total})"
+            f"mode budget (band: fixed-interface modes below {b['factor']:g} x "
+            f"{b['fmax_hz']:g} Hz = {b['factor'] * b['fmax_hz']:.4g} Hz): n_iq = {counts} "
+            f"(total {b['total']})"
         )
-        if budget.capped:
+        if b["capped"]:
             head += (
-                f"\n  capped at --max-modes {budget.requested}: cut lowered to "
-                f"{budget.cutoff_hz:.4g} Hz"
+                f"\n  capped at max_modes = {b['requested']}: cut lowered to "
+                f"{b['cutoff_hz']:.4g} Hz"
             )
     return head
+
+
+def mode_budget(
+    model: StructuralModel,
+    partition: Partition,
+    retained: np.ndarray,
+    n_modes: int | Sequence[int] | None = None,
+    *,
+    fmax_hz: float | None = None,
+    fmax_factor: float | None = None,
+    max_modes: int | None = None,
+    solver: str = "auto",
+    executor: Executor | None = None,
+    progress: Callable | None = None,
+) -> ModeBudget:
+    """The one dispatch of the three rules: per-subdomain counts, a total, or a band.
+
+    Parameters
+    ----------
+    model, partition, retained
+        As in `budget_total`.
+    n_modes : int or sequence of int, optional
+        A sequence: `budget_explicit`; an int: `budget_total`. Exclusive with ``fmax_hz``.
+    fmax_hz, fmax_factor, max_modes : optional
+        `budget_band` (``fmax_factor`` defaults to `DEFAULT_FMAX_FACTOR`).
+    solver, executor, progress
+        As in `budget_total`.
+
+    Returns
+    -------
+    ModeBudget
+    """
+    if fmax_hz is None:
+        if fmax_factor is not None or max_modes is not None:
+            raise ModelError("fmax_factor and max_modes go with fmax_hz")
+        if n_modes is None:
+            raise ModelError("give n_modes (a total or one count per subdomain) or fmax_hz")
+        if isinstance(n_modes, (int, np.integer)):
+            return budget_total(
+                model,
+                partition,
+                retained,
+                int(n_modes),
+                solver=solver,
+                executor=executor,
+                progress=progress,
+            )
+        return budget_explicit(model, partition, retained, n_modes)
+    if n_modes is not None:
+        raise ModelError("give either n_modes or fmax_hz, not both")
+    factor = DEFAULT_FMAX_FACTOR if fmax_factor is None else fmax_factor
+    return budget_band(
+        model,
+        partition,
+        retained,
+        fmax_hz,
+        factor=factor,
+        max_modes=max_modes,
+        solver=solver,
+        executor=executor,
+        progress=progress,
+    )
+
+
+def budgeted_basis(
+    model: StructuralModel,
+    *,
+    partition: Partition,
+    n_modes: int | Sequence[int] | None = None,
+    retained: np.ndarray | None = None,
+    solver: str = "auto",
+    executor: Executor | None = None,
+    free_free: str = "auto",
+    fmax_hz: float | None = None,
+    fmax_factor: float | None = None,
+    max_modes: int | None = None,
+    progress: Callable | None = None,
+) -> Basis:
+    """The partitioned basis (Eq. 13) with its mode budget chosen by `mode_budget`.
+
+    The modes the budget solved for are reused, not solved again. ``info["budget"]``
+    is `ModeBudget.to_dict` and ``info["times_s"]["budget"]`` its time.
+
+    Returns
+    -------
+    Basis
+    """
+    import time
+
+    retained = retained_dofs(model) if retained is None else np.unique(retained)
+    t0 = time.perf_counter()
+    budget = mode_budget(
+        model,
+        partition,
+        retained,
+        n_modes,
+        fmax_hz=fmax_hz,
+        fmax_factor=fmax_factor,
+        max_modes=max_modes,
+        solver=solver,
+        executor=executor,
+        progress=progress,
+    )
+    t_budget = time.perf_counter() - t0
+    basis = partitioned_basis(
+        model,
+        partition,
+        budget.n_modes,
+        retained=retained,
+        solver=solver,
+        free_free=free_free,
+        executor=executor,
+        subdomain_modes=budget.modes,
+    )
+    info = dict(basis.info, budget=budget.to_dict())
+    info["times_s"] = {"budget": t_budget, **basis.info.get("times_s", {})}
+    return Basis(basis.T, basis.retained, info)

@@ -1,8 +1,9 @@
-"""The partitioned reduction of Liu & Onoda (Eq. 4-15) and the reduced control model (16-18).
+"""The basis of the partitioned reduction of Liu & Onoda (Eq. 4-13).
 
 Data flow: `StructuralModel` + `Partition` + retained DOF -> fixed-interface modes of
-every subdomain (Eq. 5) -> the basis ``T`` of Eq. (13) -> `project` -> `ReducedModel`
-(Eq. 14-15), whose `ReducedModel.state_space` gives Eq. (18).
+every subdomain (Eq. 5) -> the basis ``T`` of Eq. (13), a `partcb.rom.Basis` that
+`partcb.rom.project` turns into a `partcb.rom.ReducedModel` (Eq. 14-18). The
+derivation is in ``docs/theory.md``.
 
 Notes
 -----
@@ -32,28 +33,26 @@ import time
 import warnings
 from collections.abc import Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .model import ModelError, PartcbError, StructuralModel, retained_dofs
-from .partition import Partition
-from .solvers import Factor, SingularMatrixError, factorize, fix_signs, lowest_modes
+from ..errors import FreeFreeError, ModelError, SingularMatrixError
+from ..model import StructuralModel, retained_dofs
+from ..partition import Partition
+from ..rom import Basis
+from ..solvers import Factor, factorize, lowest_modes, mass_shift
 
 __all__ = [
     "FreeFreeError",
     "SubdomainModes",
-    "Basis",
-    "ReducedModel",
+    "subdomain_eig",
     "fixed_interface_modes",
     "partitioned_basis",
     "literal_matrices",
     "literal_basis",
-    "project",
-    "reduce",
 ]
 
 
@@ -62,10 +61,6 @@ MAX_NULL = 64
 
 #: Right-hand sides per block solve for T (PARDISO reaches its per-vector speed by ~32-64).
 SOLVE_BLOCK = 64
-
-
-class FreeFreeError(PartcbError, ValueError):
-    """``K_oo`` is singular: the retained DOF do not restrain all rigid-body motion."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,40 +91,19 @@ class SubdomainModes:
         return self.Phi.shape[1]
 
 
-@dataclass(frozen=True, eq=False)
-class Basis:
-    """A reduction basis ``D = T eta`` and what made it.
+def subdomain_eig(K_i: sp.spmatrix, M_i: sp.spmatrix, n_q: int, solver: str, shift: float):
+    """Lowest ``n_q`` fixed-interface modes ``(lambda^o, Phi_i^o)`` of one subdomain, Eq. (5).
 
-    Attributes
-    ----------
-    T : ndarray, shape (N, N_r)
-        The transformation (Eq. 13 for the partitioned method).
-    retained : ndarray of int
-        Retained physical DOF.
-    info : dict
-        Settings, sizes and timings (JSON-serialisable).
+    A floating subdomain (singular ``k_i^o``) is solved with a negative mass shift.
+    Module-level so that process pools and Dask can ship it.
     """
-
-    T: np.ndarray
-    retained: np.ndarray
-    info: dict = field(default_factory=dict)
-
-
-def _subdomain_eig(K_i: sp.spmatrix, M_i: sp.spmatrix, n_q: int, solver: str, shift: float):
-    # module-level so that process pools and Dask can ship it
     try:
         return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name="k_i^o")
     except SingularMatrixError:
         if shift < 0:
             raise
     # a floating subdomain (k_i^o singular although K_oo is not): shift below zero
-    return lowest_modes(K_i, M_i, n_q, solver=solver, shift=-_mass_shift(K_i, M_i), name="k_i^o")
-
-
-def _mass_shift(K: sp.spmatrix, M: sp.spmatrix) -> float:
-    """A small ``alpha`` making ``K + alpha M`` positive definite for singular PSD ``K``."""
-    d = K.diagonal() / np.maximum(M.diagonal(), np.finfo(float).tiny)
-    return 1e-6 * float(np.median(d[np.isfinite(d) & (d > 0)]))
+    return lowest_modes(K_i, M_i, n_q, solver=solver, shift=-mass_shift(K_i, M_i), name="k_i^o")
 
 
 def fixed_interface_modes(
@@ -179,9 +153,9 @@ def fixed_interface_modes(
         jobs.append((i, o, s, n_q))
     args = [(model.K[o][:, o], model.M[o][:, o], n_q, solver, shift) for _, o, _, n_q in jobs]
     if executor is None:
-        results = [_subdomain_eig(*a) for a in args]
+        results = [subdomain_eig(*a) for a in args]
     else:
-        results = list(executor.map(_subdomain_eig, *zip(*args, strict=True)))
+        results = list(executor.map(subdomain_eig, *zip(*args, strict=True)))
     return [
         SubdomainModes(i, o, s, w, V) for (i, o, s, _), (w, V) in zip(jobs, results, strict=True)
     ]
@@ -204,9 +178,9 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
         raise FreeFreeError(
             "K_oo (K without the retained DOF) is singular: the retained DOF do not restrain "
             "every rigid-body motion (a free-free structure). Use free_free='auto' "
-            "(CLI: --free-free) for a mass-shifted factorization with rigid-body modes kept."
+            "for a mass-shifted factorization with rigid-body modes kept."
         )
-    alpha = _mass_shift(K_oo, M_oo)
+    alpha = mass_shift(K_oo, M_oo)
     shift = -alpha
     F = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
     # 6 rigid-body modes per free piece: retained DOF that cut the structure into several
@@ -304,7 +278,7 @@ def partitioned_basis(
     executor : Executor, optional
         Parallel runner of the subdomain eigen-solves.
     subdomain_modes : sequence of SubdomainModes, optional
-        Fixed-interface modes already computed (e.g. by `partcb.budget`) for this
+        Fixed-interface modes already computed (e.g. by `partcb.methods.budget`) for this
         partition and retained set; ``n_modes`` must then match their counts.
 
     Returns
@@ -407,6 +381,7 @@ def partitioned_basis(
         "n_dropped_rigid": int((~keep).sum()),
         "shift": shift,
         "solver": getattr(F, "backend", "?"),
+        "factor_nnz_K_oo": F.known_nnz,
         "times_s": times,
         "subdomain_omega2": [sm.omega2.tolist() for sm in subs],
     }
@@ -496,285 +471,3 @@ def literal_basis(
     """``T = (I - Psi~)^-1 T~`` by a direct dense solve of Eq. (9) (small models only)."""
     L = literal_matrices(model, partition, retained, subs)
     return np.linalg.solve(np.eye(model.n_dof) - L["Psi"], L["Ttilde"])
-
-
-def _congruence(A: sp.spmatrix, T: np.ndarray, block: int = 16384) -> np.ndarray:
-    """``T' A T`` summed over row blocks, so no second N x N_r array is ever held."""
-    A = sp.csr_matrix(A)
-    n = T.shape[1]
-    out = np.zeros((n, n))
-    for i in range(0, A.shape[0], block):
-        out += T[i : i + block].T @ (A[i : i + block] @ T)
-    return 0.5 * (out + out.T)
-
-
-@dataclass(frozen=True, eq=False)
-class ReducedModel:
-    """A reduced control model: Eq. (14)-(16) and its modal form Eq. (17)-(18).
-
-    Attributes
-    ----------
-    method : str
-        Reduction method that made it.
-    omega2 : ndarray, shape (N_r,)
-        Reduced eigenvalues ``omega*^2``, ascending (Eq. 15).
-    Phi : ndarray, shape (N_r, N_r)
-        Reduced eigenvectors, ``Phi*' M* Phi* = I``, sign-fixed.
-    K_red, M_red : ndarray, shape (N_r, N_r)
-        ``K* = T'KT`` and ``M* = T'MT`` (Eq. 14).
-    B_red : ndarray, shape (N_r, p) or None
-        ``T' B0``.
-    S1_red, S2_red : ndarray, shape (q, N_r) or None
-        ``S1 T`` and ``S2 T``.
-    C_red : ndarray, shape (N_r, N_r) or None
-        ``T' C T`` where the model has a C.
-    T : ndarray, shape (N, N_r) or None
-        The basis (kept unless dropped to save memory).
-    retained : ndarray of int
-        Retained physical DOF of the full model.
-    labels : tuple of str
-        Labels of the retained DOF.
-    n_full : int
-        DOF of the full model.
-    info : dict
-        Settings and timings.
-    ss : tuple of ndarray, optional
-        ``(A, B, C, D)`` of a ROM that exists only in first-order form (balanced
-        truncation); then ``Phi``, ``K_red``, ``M_red``, ``T`` are None and
-        `state_space` returns it.
-    """
-
-    method: str
-    omega2: np.ndarray
-    Phi: np.ndarray
-    K_red: np.ndarray
-    M_red: np.ndarray
-    B_red: np.ndarray | None
-    S1_red: np.ndarray | None
-    S2_red: np.ndarray | None
-    C_red: np.ndarray | None
-    T: np.ndarray | None
-    retained: np.ndarray
-    labels: tuple[str, ...]
-    n_full: int
-    info: dict = field(default_factory=dict)
-    ss: tuple | None = None
-
-    @property
-    def n_r(self) -> int:
-        """Reduced dimension N_r (half the number of states of a first-order ROM)."""
-        if self.ss is not None:
-            return self.ss[0].shape[0] // 2
-        return self.omega2.size
-
-    @property
-    def freq_hz(self) -> np.ndarray:
-        """Natural frequencies [Hz] (negative round-off eigenvalues give 0)."""
-        return np.sqrt(np.clip(self.omega2, 0, None)) / (2 * np.pi)
-
-    def modal_input(self) -> np.ndarray:
-        """``Phi*' T' B0`` (p columns), the modal input of Eq. (18)."""
-        if self.B_red is None:
-            raise ModelError("the model has no B0, so the reduced model has no input")
-        return self.Phi.T @ self.B_red
-
-    def modal_outputs(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(S1 T Phi*, S2 T Phi*)``, the output matrices of Eq. (18)."""
-        if self.S1_red is None:
-            raise ModelError("the model has no S1/S2, so the reduced model has no output")
-        return self.S1_red @ self.Phi, self.S2_red @ self.Phi
-
-    def state_space(self, xi: float | np.ndarray = 0.0):
-        """First-order form of Eq. (18), ``x = [zeta; zeta']``.
-
-        Parameters
-        ----------
-        xi : float or ndarray, shape (N_r,)
-            Modal damping ratio(s).
-
-        Returns
-        -------
-        A, B, C, D : ndarray
-            ``A = [[0, I], [-Omega*, -2 xi Omega*^(1/2) - Phi*' C* Phi*]]``,
-            ``B = [0; Phi*'T'B0]``, ``C = [S1 T Phi*, S2 T Phi*]``, ``D = 0``, where
-            ``C* = T'CT`` is the projected viscous damping of a model that has a C (zero
-            otherwise; the modal ratios ``xi`` add to it). A first-order ROM returns
-            its ``ss`` (its damping is built in; ``xi`` is then ignored).
-        """
-        if self.ss is not None:
-            return self.ss
-        n = self.n_r
-        xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
-        w = np.sqrt(np.clip(self.omega2, 0, None))
-        A = np.zeros((2 * n, 2 * n))
-        A[:n, n:] = np.eye(n)
-        A[n:, :n] = -np.diag(self.omega2)
-        A[n:, n:] = -np.diag(2 * xi * w)
-        if self.C_red is not None:
-            A[n:, n:] -= self.Phi.T @ self.C_red @ self.Phi
-        G = self.modal_input()
-        B = np.vstack([np.zeros_like(G), G])
-        C1, C2 = self.modal_outputs()
-        C = np.hstack([C1, C2])
-        D = np.zeros((C.shape[0], B.shape[1]))
-        return A, B, C, D
-
-    def to_control(self, xi: float | np.ndarray = 0.0):
-        """The state-space model of Eq. (18) as a python-control ``StateSpace``."""
-        import control
-
-        return control.ss(*self.state_space(xi))
-
-    def expand(self, eta: np.ndarray) -> np.ndarray:
-        """Physical displacements ``D = T eta``."""
-        if self.T is None:
-            raise ModelError("this reduced model was built without keeping T")
-        return self.T @ eta
-
-
-def project(
-    model: StructuralModel, basis: Basis, *, method: str, keep_T: bool = True
-) -> ReducedModel:
-    """Rayleigh-Ritz projection of the full model on ``T`` and the reduced eigenproblem.
-
-    Implements Eq. (14) ``K* = T'KT``, ``M* = T'MT`` with the full (lumped or
-    consistent) M, Eq. (15) by a dense symmetric solve, and the reduced control
-    matrices of Eq. (16).
-
-    Parameters
-    ----------
-    model : StructuralModel
-    basis : Basis
-    method : str
-        Name recorded in the result.
-    keep_T : bool
-        Keep ``T`` in the result (it is N x N_r dense).
-
-    Returns
-    -------
-    ReducedModel
-    """
-    T = basis.T
-    t0 = time.perf_counter()
-    K_red = _congruence(model.K, T)
-    M_red = _congruence(model.M, T)
-    C_red = None if model.C is None else _congruence(model.C, T)
-    B_red = None if model.B0 is None else np.asarray((model.B0.T @ T).T)
-    S1_red = None if model.S1 is None else np.asarray(model.S1 @ T)
-    S2_red = None if model.S2 is None else np.asarray(model.S2 @ T)
-    t1 = time.perf_counter()
-    try:
-        w, Phi = sla.eigh(K_red, M_red)
-    except np.linalg.LinAlgError:
-        raise SingularMatrixError(
-            "the reduced mass matrix T'MT is not positive definite: the basis is rank "
-            "deficient (repeated or dependent vectors)"
-        ) from None
-    Phi = fix_signs(Phi)
-    t2 = time.perf_counter()
-    info = dict(basis.info)
-    times = dict(info.get("times_s", {}))
-    times.update(project=t1 - t0, reduced_eig=t2 - t1)
-    info["times_s"] = times
-    labels = model.labels
-    return ReducedModel(
-        method=method,
-        omega2=w,
-        Phi=Phi,
-        K_red=K_red,
-        M_red=M_red,
-        B_red=B_red,
-        S1_red=S1_red,
-        S2_red=S2_red,
-        C_red=C_red,
-        T=T if keep_T else None,
-        retained=basis.retained,
-        labels=tuple(labels[i] for i in basis.retained),
-        n_full=model.n_dof,
-        info=info,
-    )
-
-
-def reduce(
-    model: StructuralModel,
-    method: str = "partitioned",
-    *,
-    partition: Partition | None = None,
-    n_modes: Sequence[int] | int | None = None,
-    retained: np.ndarray | None = None,
-    solver: str = "auto",
-    free_free: Literal["auto", "error"] = "auto",
-    executor: Executor | None = None,
-    keep_T: bool = True,
-    **options,
-) -> ReducedModel:
-    """Reduce a structural control model. One entry point for every method.
-
-    Parameters
-    ----------
-    model : StructuralModel
-    method : str
-        ``"partitioned"`` (the paper's method) or a rival from `partcb.rivals`.
-    partition : Partition
-        Subdomains (partitioned and Craig-Bampton methods).
-    n_modes : int or sequence of int
-        Modes kept: per subdomain (sequence) or in total (int, for rivals).
-    retained : ndarray of int, optional
-        Retained DOF (default: DOF of B0, S1, S2).
-    solver : str
-        Factorization back end.
-    free_free : {"auto", "error"}
-        Handling of a singular ``K_oo`` (see `partitioned_basis`).
-    executor : Executor, optional
-        Parallel runner of per-subdomain work.
-    keep_T : bool
-        Keep ``T`` in the result.
-    **options
-        Method-specific options.
-
-    Returns
-    -------
-    ReducedModel
-    """
-    if method == "partitioned":
-        if partition is None:
-            raise ModelError("the partitioned method needs a partition")
-        if n_modes is None or isinstance(n_modes, (int, np.integer)):
-            raise ModelError("give the partitioned method one mode count per subdomain")
-        if options:
-            raise TypeError(f"unexpected options for 'partitioned': {sorted(options)}")
-        basis = partitioned_basis(
-            model,
-            partition,
-            n_modes,
-            retained=retained,
-            solver=solver,
-            free_free=free_free,
-            executor=executor,
-        )
-    else:
-        from . import rivals
-
-        if method in rivals.MODELS:  # first-order only (balanced truncation): no basis
-            return rivals.MODELS[method](
-                model,
-                partition=partition,
-                n_modes=n_modes,
-                retained=retained,
-                solver=solver,
-                executor=executor,
-                **options,
-            )
-        if method not in rivals.BASES:
-            known = ", ".join(["partitioned", *sorted(rivals.BASES), *sorted(rivals.MODELS)])
-            raise ModelError(f"unknown reduction method {method!r}; known: {known}")
-        basis = rivals.BASES[method](
-            model,
-            partition=partition,
-            n_modes=n_modes,
-            retained=retained,
-            solver=solver,
-            executor=executor,
-            **options,
-        )
-    return project(model, basis, method=method, keep_T=keep_T)

@@ -1,0 +1,239 @@
+"""LQG controllers designed on a ROM and closed on the complete model (scipy CARE).
+
+Both Riccati equations are solved by `scipy.linalg.solve_continuous_are`; python-control
+is not needed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from scipy.optimize import linear_sum_assignment
+
+from .methods.balanced import pole_omega2
+from .metrics import Reference, match_modes
+
+__all__ = [
+    "LQGWeights",
+    "LQG_ERRORS",
+    "lqg_design",
+    "closed_loop",
+    "lqg_cost",
+    "damping_ratio",
+    "failed_loop",
+    "closed_loop_check",
+    "full_lqg_cost",
+]
+
+
+# --------------------------------------------------------------- closed loop
+@dataclass(frozen=True)
+class LQGWeights:
+    """Weights of the LQG controller, the same for every ROM.
+
+    The performance output is ``z = [sqrt(q_y) y / g0; sqrt(r_u) u]`` with ``y`` the
+    physical sensor output and ``g0`` the largest static gain of the complete model,
+    so the weights do not depend on the ROM's coordinates: LQR with
+    ``Q = (q_y / g0^2) C_r' C_r``, ``R = r_u I``. The Kalman filter assumes process
+    noise at the actuators of intensity ``w`` (``G = B``) and sensor noise of intensity
+    ``v g0^2``. The cost ``J`` is the squared closed-loop H2 norm from ``[w; v]`` to
+    ``z`` (the LQG cost), which the controller designed on the complete model minimises.
+
+    Attributes
+    ----------
+    q_y, r_u, w, v : float
+    """
+
+    q_y: float = 10.0
+    r_u: float = 1.0
+    w: float = 1.0
+    v: float = 1e-3
+
+
+def lqg_design(A, B, C, weights: LQGWeights, g0: float):
+    """LQR gain ``K`` and Kalman gain ``L`` of an LQG controller (scipy CARE).
+
+    Both Riccati equations are solved by `scipy.linalg.solve_continuous_are` (Schur
+    method on the balanced Hamiltonian pencil) with the output scaled to ``y / g0``,
+    the coordinates the weights are defined in: on a physically scaled model
+    (``g0 ~ 1e-7 m/N``, ``omega^2 ~ 1e7``) the unscaled weights span 30 decades and
+    slycot's ``sb02md`` (python-control's ``lqr``/``lqe``) fails, while the scaled
+    problem is of order one.
+
+    Parameters
+    ----------
+    A, B, C : ndarray
+        The (reduced) plant the controller is designed on.
+    weights : LQGWeights
+    g0 : float
+        Output scale.
+
+    Returns
+    -------
+    K : ndarray, shape (p, n)
+        ``u = -K x_hat``.
+    L : ndarray, shape (n, q)
+        ``x_hat' = A x_hat + B u + L (y - C x_hat)``.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If a Riccati equation has no stabilising solution (to working precision).
+    """
+    p, q = B.shape[1], C.shape[0]
+    Cs = C / g0
+    # LQR: Q = (q_y / g0^2) C'C = q_y Cs'Cs, R = r_u I
+    X = sla.solve_continuous_are(A, B, weights.q_y * (Cs.T @ Cs), weights.r_u * np.eye(p))
+    K = (B.T @ X) / weights.r_u
+    # Kalman filter of y_s = y / g0: process noise w at the actuators, sensor noise v
+    # (= v g0^2 on y); the gain on y is that on y_s divided by g0
+    P = sla.solve_continuous_are(A.T, Cs.T, weights.w * (B @ B.T), weights.v * np.eye(q))
+    L = (P @ Cs.T) / (weights.v * g0)
+    if not (np.all(np.isfinite(K)) and np.all(np.isfinite(L))):
+        raise np.linalg.LinAlgError("the LQG Riccati solutions are not finite")
+    return K, L
+
+
+#: Numerical failures of an LQG design or of its cost, recorded as a skip (not raised).
+LQG_ERRORS = (ArithmeticError, np.linalg.LinAlgError, ValueError)
+
+
+def closed_loop(plant, ctrl, K, L, weights: LQGWeights, g0: float):
+    """Closed loop of ``plant = (A, B, C)`` with the observer-based controller on ``ctrl``."""
+    A, B, C = plant
+    Ar, Br, Cr = ctrl
+    A_cl = np.block([[A, -B @ K], [L @ C, Ar - Br @ K - L @ Cr]])
+    B_cl = sla.block_diag(np.sqrt(weights.w) * B, np.sqrt(weights.v) * g0 * L)
+    C_cl = sla.block_diag(np.sqrt(weights.q_y) / g0 * C, -np.sqrt(weights.r_u) * K)
+    return A_cl, B_cl, C_cl
+
+
+def lqg_cost(A_cl, B_cl, C_cl, poles: np.ndarray | None = None) -> float | None:
+    """LQG cost ``trace(C_cl P C_cl')`` of a closed loop, or None if it is unstable."""
+    poles = np.linalg.eigvals(A_cl) if poles is None else poles
+    if poles.real.max() >= 0:
+        return None
+    P = sla.solve_continuous_lyapunov(A_cl, -B_cl @ B_cl.T)
+    return float(np.trace(C_cl @ P @ C_cl.T))
+
+
+def damping_ratio(p: np.ndarray) -> np.ndarray:
+    """Damping ratio ``-Re(p) / |p|`` of each pole."""
+    return -p.real / np.maximum(np.abs(p), np.finfo(float).tiny)
+
+
+def failed_loop(exc: Exception) -> dict:
+    """The `closed_loop_check` result of a design or loop that failed with ``exc``."""
+    return {
+        "cl_max_re": None,
+        "closed_loop_stable": None,
+        "closed_loop_note": f"LQG design or loop failed: {type(exc).__name__}: "
+        + " ".join(str(exc).split()),
+        "n_residual": None,
+        "spillover": None,
+        "spill_max_re": None,
+        "J": None,
+        "J_ratio": None,
+        "poles": np.empty(0, dtype=complex),
+    }
+
+
+def closed_loop_check(
+    rom_ss: tuple,
+    ref: Reference,
+    *,
+    weights: LQGWeights | None = None,
+    J_full: float | None = None,
+) -> dict:
+    """Design LQG on a ROM, close the loop on the complete model, judge it.
+
+    Residual modes (the spillover check) are the full modes that no ROM pole stands
+    for: the ROM's poles (``|lambda|^2``, one per complex pair) are matched one-to-one
+    to full modes by `match_modes` (Hungarian, log frequency), and the unmatched full
+    modes are residual. The same rule for every method: for modal truncation they are
+    the modes above ``N_r``; for a ROM that skips a mode or approximates a high one
+    they are the modes it really lacks.
+
+    Parameters
+    ----------
+    rom_ss : tuple of ndarray
+        ``(A, B, C, D)`` of the ROM (its modal state space, same damping ``xi``).
+    ref : Reference
+        The complete model (all N modes, the same modal damping).
+    weights : LQGWeights, optional
+    J_full : float, optional
+        LQG cost of the controller designed on the complete model (for the ratio).
+
+    Returns
+    -------
+    dict
+        ``cl_max_re`` (largest real part of the closed-loop poles), ``closed_loop_stable``,
+        ``n_residual`` (number of residual modes), ``spillover`` (largest loss of
+        damping ratio, ``zeta_open - zeta_closed``, among the residual modes, each
+        followed to the closed-loop pole it moved to by a one-to-one match; > 0 means
+        the controller pumps energy into modes the ROM does not contain; None if there
+        are none), ``spill_max_re`` (largest real part among them), ``J`` (LQG cost on
+        the complete model, None if unstable) and ``J_ratio`` = ``J / J_full`` (>= 1;
+        None if unstable or no ``J_full``), ``closed_loop_note`` (None, or why the
+        design failed: then ``closed_loop_stable`` and the other metrics are None), and
+        ``poles`` (closed-loop poles, for plots; not JSON).
+    """
+    weights = weights or LQGWeights()
+    A, B, C, _ = ref.ss
+    Ar, Br, Cr, _ = rom_ss
+    try:
+        K, L = lqg_design(Ar, Br, Cr, weights, ref.g0)
+        A_cl, B_cl, C_cl = closed_loop((A, B, C), (Ar, Br, Cr), K, L, weights, ref.g0)
+        poles = np.linalg.eigvals(A_cl)
+        J = lqg_cost(A_cl, B_cl, C_cl, poles)
+    except LQG_ERRORS as exc:
+        return failed_loop(exc)
+    scale = float(np.abs(poles).max())
+    max_re = float(poles.real.max())
+    # residual modes: full modes no ROM pole is matched to
+    matched = match_modes(pole_omega2(Ar), ref.omega2)
+    resid = np.ones(ref.omega2.size, dtype=bool)
+    resid[matched[matched >= 0]] = False
+    # open-loop poles of the complete model (upper half plane, in the order of
+    # ref.omega2) matched one-to-one to closed-loop poles: how the loop moved each mode
+    p_ol = ref.poles[ref.poles.imag > 0]
+    p_ol = p_ol[np.argsort(np.abs(p_ol), kind="stable")]
+    p_cl = poles[poles.imag >= -1e-12 * scale]
+    cost = np.abs(p_cl[None, :] - p_ol[:, None]) / np.abs(p_ol)[:, None]
+    rows, cols = linear_sum_assignment(cost)
+    moved = resid[rows]
+    spill = spill_re = None
+    if moved.any():
+        spill = float(np.max(damping_ratio(p_ol[rows[moved]]) - damping_ratio(p_cl[cols[moved]])))
+        spill_re = float(np.max(p_cl[cols[moved]].real))
+    ratio = None if (J is None or J_full is None) else J / J_full
+    return {
+        "cl_max_re": max_re,
+        "closed_loop_stable": bool(max_re < 0),
+        "closed_loop_note": None,
+        "n_residual": int(resid.sum()),
+        "spillover": spill,
+        "spill_max_re": spill_re,
+        "J": J,
+        "J_ratio": ratio,
+        "poles": poles,
+    }
+
+
+def full_lqg_cost(ref: Reference, weights: LQGWeights | None = None) -> float:
+    """LQG cost of the controller designed on the complete model itself (the optimum).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError, ArithmeticError, ValueError
+        If the design fails numerically (`compare_model` records that as a note).
+    """
+    weights = weights or LQGWeights()
+    A, B, C, _ = ref.ss
+    K, L = lqg_design(A, B, C, weights, ref.g0)
+    J = lqg_cost(*closed_loop((A, B, C), (A, B, C), K, L, weights, ref.g0))
+    if J is None:  # pragma: no cover - LQG on the exact plant is stable by separation
+        raise np.linalg.LinAlgError("the LQG loop designed on the complete model is unstable")
+    return J

@@ -1,0 +1,153 @@
+"""Every reduction method behind one call, `reduce`, and the records that describe them.
+
+A `Method` says how to build a reduced model: ``basis`` methods return a
+`partcb.rom.Basis` that `reduce` projects (Eq. 14-15) like the paper's ``T``;
+``first_order`` methods (balanced truncation) return a first-order ROM directly.
+`METHODS` lists them in the order they are reported; nothing else in partcb keeps a
+list of method names.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from ..errors import ModelError
+from ..model import StructuralModel
+from ..partition import Partition
+from ..rom import ReducedModel, project
+from .balanced import balanced_model
+from .budget import budgeted_basis
+from .modal import modal_basis, modal_static_basis
+from .substructure import craig_bampton_basis, guyan_basis
+
+__all__ = ["Method", "METHODS", "METHOD_NAMES", "get_method", "reduce"]
+
+
+@dataclass(frozen=True)
+class Method:
+    """One reduction method.
+
+    Attributes
+    ----------
+    name : str
+        The name `reduce` takes (``method=``).
+    build : callable
+        ``build(model, partition=, n_modes=, retained=, solver=, executor=, **options)``
+        returning a `partcb.rom.Basis` or, if ``first_order``, a finished ROM.
+    title : str
+        One line for reports.
+    first_order : bool
+        No second-order basis (balanced truncation).
+    needs_partition : bool
+        Needs subdomains.
+    free_free : bool
+        ``build`` takes ``free_free=`` (the handling of a singular ``K_oo``).
+    """
+
+    name: str
+    build: Callable
+    title: str
+    first_order: bool = False
+    needs_partition: bool = False
+    free_free: bool = False
+
+
+#: Every method, in the order reports list them.
+METHODS: tuple[Method, ...] = (
+    Method(
+        "partitioned",
+        budgeted_basis,
+        "partitioned Craig-Bampton (Liu & Onoda)",
+        needs_partition=True,
+        free_free=True,
+    ),
+    Method("modal", modal_basis, "modal truncation (direct superposition)"),
+    Method("modal_static", modal_static_basis, "modal truncation + static correction"),
+    Method("guyan", guyan_basis, "Guyan condensation"),
+    Method("craig_bampton", craig_bampton_basis, "classic Craig-Bampton", needs_partition=True),
+    Method("balanced", balanced_model, "balanced truncation", first_order=True),
+)
+
+#: Their names, in the same order.
+METHOD_NAMES: tuple[str, ...] = tuple(m.name for m in METHODS)
+
+
+def get_method(name: str) -> Method:
+    """The `Method` called ``name``, or a `ModelError` listing the known ones."""
+    for m in METHODS:
+        if m.name == name:
+            return m
+    raise ModelError(f"unknown reduction method {name!r}; known: {', '.join(METHOD_NAMES)}")
+
+
+def reduce(
+    model: StructuralModel,
+    method: str = "partitioned",
+    *,
+    partition: Partition | None = None,
+    n_modes: Sequence[int] | int | None = None,
+    retained: np.ndarray | None = None,
+    solver: str = "auto",
+    free_free: Literal["auto", "error"] = "auto",
+    executor: Executor | None = None,
+    keep_T: bool = True,
+    **options,
+) -> ReducedModel:
+    """Reduce a structural control model. One entry point for every method.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    method : str
+        A name in `METHOD_NAMES`: ``"partitioned"`` (the paper's method, Eq. 13) or a
+        rival.
+    partition : Partition
+        Subdomains (partitioned and Craig-Bampton methods).
+    n_modes : int or sequence of int
+        Modes kept. Partitioned method: one count per subdomain, or an int, the total
+        spread over the subdomains by frequency (the globally lowest fixed-interface
+        modes, one common cut-off: `partcb.methods.budget.budget_total`), or None with
+        ``fmax_hz=`` (every fixed-interface mode below ``fmax_factor * fmax_hz``,
+        `partcb.methods.budget.budget_band`, capped by ``max_modes``). Rivals: the
+        basis size (Craig-Bampton also takes one count per subdomain).
+    retained : ndarray of int, optional
+        Retained DOF (default: DOF of B0, S1, S2).
+    solver : str
+        Factorization back end.
+    free_free : {"auto", "error"}
+        Handling of a singular ``K_oo`` (see `partitioned_basis`).
+    executor : Executor, optional
+        Parallel runner of per-subdomain work.
+    keep_T : bool
+        Keep ``T`` in the result.
+    **options
+        Method-specific options (partitioned: ``fmax_hz``, ``fmax_factor``,
+        ``max_modes``, ``progress``).
+
+    Returns
+    -------
+    ReducedModel
+        ``info["budget"]`` records the mode budget of the partitioned method.
+    """
+    m = get_method(method)
+    if m.needs_partition and partition is None:
+        raise ModelError(f"the {m.name} method needs a partition")
+    if m.free_free:
+        options["free_free"] = free_free
+    built = m.build(
+        model,
+        partition=partition,
+        n_modes=n_modes,
+        retained=retained,
+        solver=solver,
+        executor=executor,
+        **options,
+    )
+    if m.first_order:
+        return built
+    return project(model, built, method=m.name, keep_T=keep_T)

@@ -1,0 +1,133 @@
+"""Balanced truncation of the complete model's first-order form (python-control, slycot).
+
+It has no second-order Ritz basis: the result is a first-order ROM, for models of at
+most `BALANCED_MAX_DOF` DOF.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import Executor
+
+import numpy as np
+
+from ..errors import ModelError, require
+from ..model import StructuralModel
+from ..partition import Partition
+from ..rom import ReducedModel
+from .modal import DEFAULT_XI, check_total, full_state_space
+
+__all__ = ["BALANCED_MAX_DOF", "balanced_model", "pole_omega2"]
+
+#: Largest model (DOF) balanced truncation is run on: its first-order model has 2N
+#: states and the dense Gramians cost O((2N)^3). Measured here (2 cores, slycot ab09ad
+#: via ``control.balred`` plus ``control.hsvd``): 168 states 1.2 s, 594 states 1.5 s,
+#: 1026 states 5.7 s, 1566 states 23 s.
+BALANCED_MAX_DOF = 1000
+
+
+def pole_omega2(A: np.ndarray) -> np.ndarray:
+    """``|lambda|^2`` of the poles, one per complex pair (the upper one), ascending.
+
+    For a mode with modal damping ``xi``, ``|lambda|^2 = omega^2`` exactly.
+    """
+    lam = np.linalg.eigvals(A)
+    scale = max(float(np.abs(lam).max(initial=0.0)), 1.0)
+    keep = lam.imag >= -1e-12 * scale
+    # a real pole pair of an overdamped mode is one "mode" each; complex pairs once
+    return np.sort(np.abs(lam[keep]) ** 2)
+
+
+def balanced_model(
+    model: StructuralModel,
+    *,
+    partition: Partition | None = None,
+    n_modes: int | None = None,
+    retained: np.ndarray | None = None,
+    solver: str = "auto",
+    executor: Executor | None = None,
+    xi: float | np.ndarray = DEFAULT_XI,
+    order: int | None = None,
+) -> ReducedModel:
+    """Balanced truncation of the first-order model (python-control ``balred``, slycot).
+
+    The complete model is put in first-order modal form with modal damping ``xi``
+    (`full_state_space`; the undamped model has poles on the imaginary axis and no
+    Gramians, so damping is required; compare every method with the same ``xi``),
+    then truncated by the square-root balanced truncation of SLICOT ``AB09AD``.
+    Hankel singular values come from ``control.hsvd``.
+
+    Parameters
+    ----------
+    model : StructuralModel
+        At most `BALANCED_MAX_DOF` DOF; needs B0 and S1/S2.
+    partition, retained, solver, executor
+        Ignored (same call as the other methods).
+    n_modes : int
+        Size in second-order terms: the ROM has ``2 * n_modes`` states, as many as a
+        second-order ROM of ``n_modes`` DOF.
+    xi : float or ndarray
+        Modal damping ratio(s) of the complete model (ignored if it has a C).
+    order : int, optional
+        Number of states directly (overrides ``n_modes``).
+
+    Returns
+    -------
+    ReducedModel
+        With ``ss = (A, B, C, D)`` set and no second-order matrices (``Phi``,
+        ``K_red``, ``M_red``, ``T`` are None); ``omega2`` holds ``|lambda|^2`` of its
+        poles. ``info["hsv"]`` are the complete model's Hankel singular values and
+        ``info["order"]`` the order returned (slycot lowers it if the requested order
+        exceeds the minimal order).
+    """
+    control = require("control", "control", "balanced truncation")
+
+    if model.n_dof > BALANCED_MAX_DOF:
+        raise ModelError(
+            f"balanced truncation runs on models of at most {BALANCED_MAX_DOF} DOF "
+            f"(dense Gramians of 2N states); this one has {model.n_dof}"
+        )
+    if order is None:
+        order = 2 * check_total(n_modes, "balanced truncation", model.n_dof)
+    order = int(order)
+    if not 1 <= order <= 2 * model.n_dof:
+        raise ModelError(f"balanced truncation: order must lie in 1..{2 * model.n_dof}")
+    t0 = time.perf_counter()
+    (A, B, C, D), _, _ = full_state_space(model, xi)
+    sys = control.ss(A, B, C, D)
+    t1 = time.perf_counter()
+    hsv = np.real(control.hsvd(sys))
+    t2 = time.perf_counter()
+    if order == A.shape[0]:
+        Ar, Br, Cr = A, B, C
+    else:
+        rom = control.balred(sys, order, method="truncate")
+        Ar, Br, Cr = np.asarray(rom.A), np.asarray(rom.B), np.asarray(rom.C)
+    t3 = time.perf_counter()
+    info = {
+        "method": "balanced",
+        "order_requested": order,
+        "order": int(Ar.shape[0]),
+        "xi": np.asarray(xi, dtype=float).tolist(),
+        "hsv": hsv.tolist(),
+        "hsv_discarded_sum": float(hsv[Ar.shape[0] :].sum()),
+        "times_s": {"full_modes": t1 - t0, "hsvd": t2 - t1, "balred": t3 - t2},
+    }
+    Dr = np.zeros((Cr.shape[0], Br.shape[1]))
+    return ReducedModel(
+        method="balanced",
+        omega2=pole_omega2(Ar),
+        Phi=None,
+        K_red=None,
+        M_red=None,
+        B_red=None,
+        S1_red=None,
+        S2_red=None,
+        C_red=None,
+        T=None,
+        retained=np.zeros(0, dtype=np.int64),
+        labels=(),
+        n_full=model.n_dof,
+        info=info,
+        ss=(Ar, Br, Cr, Dr),
+    )

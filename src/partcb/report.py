@@ -1,0 +1,106 @@
+"""Markdown and JSON writers of the reports (``partcb check``, ``partcb compare``)."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from .check import CheckReport
+from .io.common import jsonable
+from .methods import METHOD_NAMES
+from .plots import compare_figures, plot_check_frf, plot_mac
+
+__all__ = [
+    "fmt",
+    "runs_table",
+    "write_outputs",
+    "write_check",
+]
+
+
+def fmt(x, spec: str = ".2e") -> str:
+    """A table cell: ``-`` for None, yes/**NO** for booleans, else ``format(x, spec)``."""
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "**NO**"
+    return format(x, spec)
+
+
+def runs_table(runs: Sequence[Mapping]) -> str:
+    """The main comparison table (markdown): one row per method and size."""
+    head = (
+        "| N_r | method | eig err matched (k) | eig err by index | MAC min matched | step err "
+        "| impulse err | FRF Hinf err | H2 err | build s | peak MB | CL max Re | CL stable "
+        "| spillover | J/J_full |"
+    )
+    lines = [head, "|" + "---|" * 15]
+    for r in sorted(runs, key=lambda r: (r["size"], METHOD_NAMES.index(r["method"]))):
+        lines.append(
+            f"| {r['size']} | {r['method']} | {fmt(r['eig_err'])} ({r['eig_k']}) "
+            f"| {fmt(r.get('eig_err_index'))} | {fmt(r['mac_min'], '.3f')} "
+            f"| {fmt(r['step_max'])} | {fmt(r['impulse_max'])} "
+            f"| {fmt(r['frf_err'])} | {fmt(r['h2_err'])} | {fmt(r['build_s'], '.3f')} "
+            f"| {fmt(r['peak_mb'], '.1f')} | {fmt(r.get('cl_max_re'), '.2e')} "
+            f"| {fmt(r.get('closed_loop_stable'))} | {fmt(r.get('spillover'), '.1e')} "
+            f"| {fmt(r.get('J_ratio'), '.3f')} |"
+        )
+    return "\n".join(lines)
+
+
+def write_outputs(res: dict, out: str | Path, plots: bool = True) -> list[str]:
+    """Write ``compare.json``, ``compare.md`` and (optionally) the PNG plots into ``out``.
+
+    Returns
+    -------
+    list of str
+        Names of the files written.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    figs = compare_figures(res, out) if plots else []
+    data = {k: v for k, v in res.items() if not k.startswith("_") and k != "table"}
+    data["figures"] = figs
+    (out / "compare.json").write_text(json.dumps(jsonable(data), indent=1))
+    md = [
+        f"# partcb compare: {res['model']['name']} ({res['model']['n_dof']} DOF)",
+        "",
+        f"Reference: the complete model, all modes, modal damping xi = {res['settings']['xi']} "
+        f"on every mode of every model; LQG weights {res['settings']['weights']}.",
+        "",
+        res["table"],
+    ]
+    if res["skipped"]:
+        md += ["", "Not applicable (left out):", ""]
+        md += [f"- {s['method']} at N_r = {s['size']}: {s['reason']}" for s in res["skipped"]]
+    notes = [r for r in res["runs"] if r.get("closed_loop_note")]
+    if notes or res["reference"].get("J_full_note"):
+        md += ["", "Closed loop not evaluated:", ""]
+        if res["reference"].get("J_full_note"):
+            md.append(f"- design on the complete model (J_full): {res['reference']['J_full_note']}")
+        md += [f"- {r['method']} at N_r = {r['size']}: {r['closed_loop_note']}" for r in notes]
+    (out / "compare.md").write_text("\n".join(md) + "\n")
+    return ["compare.json", "compare.md", *figs]
+
+
+def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool = True):
+    """Write ``check.md``, ``check.json`` and (if ``plots``) ``frf.png``, ``mac.png``.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files = [out / "check.md", out / "check.json"]
+    files[0].write_text(report.to_markdown(), encoding="utf-8")
+    files[1].write_text(json.dumps(report.to_dict(), indent=1), encoding="utf-8")
+    if plots:
+        for name, fn in (("frf.png", plot_check_frf), ("mac.png", plot_mac)):
+            ax = fn(report)  # constrained layout (plots.new_axes) places the colorbar
+            ax.figure.savefig(out / name, dpi=120)
+            files.append(out / name)
+    return files

@@ -1,0 +1,237 @@
+"""Reduced models and the projection that makes them (Eq. 14-18 of Liu & Onoda).
+
+A reduction method produces a `Basis` ``D = T eta``; `project` turns it into a
+`ReducedModel` (``K* = T'KT``, ``M* = T'MT``, the reduced eigenproblem and the control
+matrices), whose `ReducedModel.state_space` is the first-order form of Eq. (18).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from .errors import ModelError, SingularMatrixError
+from .model import StructuralModel
+from .solvers import fix_signs
+
+__all__ = ["Basis", "ReducedModel", "congruence", "project"]
+
+
+@dataclass(frozen=True, eq=False)
+class Basis:
+    """A reduction basis ``D = T eta`` and what made it.
+
+    Attributes
+    ----------
+    T : ndarray, shape (N, N_r)
+        The transformation (Eq. 13 for the partitioned method).
+    retained : ndarray of int
+        Retained physical DOF.
+    info : dict
+        Settings, sizes and timings (JSON-serialisable).
+    """
+
+    T: np.ndarray
+    retained: np.ndarray
+    info: dict = field(default_factory=dict)
+
+
+def congruence(A: sp.spmatrix, T: np.ndarray, block: int = 16384) -> np.ndarray:
+    """``T' A T`` (Eq. 14) summed over row blocks, so no second N x N_r array is ever held."""
+    A = sp.csr_matrix(A)
+    n = T.shape[1]
+    out = np.zeros((n, n))
+    for i in range(0, A.shape[0], block):
+        out += T[i : i + block].T @ (A[i : i + block] @ T)
+    return 0.5 * (out + out.T)
+
+
+@dataclass(frozen=True, eq=False)
+class ReducedModel:
+    """A reduced control model: Eq. (14)-(16) and its modal form Eq. (17)-(18).
+
+    Attributes
+    ----------
+    method : str
+        Reduction method that made it.
+    omega2 : ndarray, shape (N_r,)
+        Reduced eigenvalues ``omega*^2``, ascending (Eq. 15).
+    Phi : ndarray, shape (N_r, N_r)
+        Reduced eigenvectors, ``Phi*' M* Phi* = I``, sign-fixed.
+    K_red, M_red : ndarray, shape (N_r, N_r)
+        ``K* = T'KT`` and ``M* = T'MT`` (Eq. 14).
+    B_red : ndarray, shape (N_r, p) or None
+        ``T' B0``.
+    S1_red, S2_red : ndarray, shape (q, N_r) or None
+        ``S1 T`` and ``S2 T``.
+    C_red : ndarray, shape (N_r, N_r) or None
+        ``T' C T`` where the model has a C.
+    T : ndarray, shape (N, N_r) or None
+        The basis (kept unless dropped to save memory).
+    retained : ndarray of int
+        Retained physical DOF of the full model.
+    labels : tuple of str
+        Labels of the retained DOF.
+    n_full : int
+        DOF of the full model.
+    info : dict
+        Settings and timings.
+    ss : tuple of ndarray, optional
+        ``(A, B, C, D)`` of a ROM that exists only in first-order form (balanced
+        truncation); then ``Phi``, ``K_red``, ``M_red``, ``T`` are None and
+        `state_space` returns it.
+    """
+
+    method: str
+    omega2: np.ndarray
+    Phi: np.ndarray
+    K_red: np.ndarray
+    M_red: np.ndarray
+    B_red: np.ndarray | None
+    S1_red: np.ndarray | None
+    S2_red: np.ndarray | None
+    C_red: np.ndarray | None
+    T: np.ndarray | None
+    retained: np.ndarray
+    labels: tuple[str, ...]
+    n_full: int
+    info: dict = field(default_factory=dict)
+    ss: tuple | None = None
+
+    @property
+    def n_r(self) -> int:
+        """Reduced dimension N_r (half the number of states of a first-order ROM)."""
+        if self.ss is not None:
+            return self.ss[0].shape[0] // 2
+        return self.omega2.size
+
+    @property
+    def freq_hz(self) -> np.ndarray:
+        """Natural frequencies [Hz] (negative round-off eigenvalues give 0)."""
+        return np.sqrt(np.clip(self.omega2, 0, None)) / (2 * np.pi)
+
+    def modal_input(self) -> np.ndarray:
+        """``Phi*' T' B0`` (p columns), the modal input of Eq. (18)."""
+        if self.B_red is None:
+            raise ModelError("the model has no B0, so the reduced model has no input")
+        return self.Phi.T @ self.B_red
+
+    def modal_outputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(S1 T Phi*, S2 T Phi*)``, the output matrices of Eq. (18)."""
+        if self.S1_red is None:
+            raise ModelError("the model has no S1/S2, so the reduced model has no output")
+        return self.S1_red @ self.Phi, self.S2_red @ self.Phi
+
+    def state_space(self, xi: float | np.ndarray = 0.0):
+        """First-order form of Eq. (18), ``x = [zeta; zeta']``.
+
+        Parameters
+        ----------
+        xi : float or ndarray, shape (N_r,)
+            Modal damping ratio(s).
+
+        Returns
+        -------
+        A, B, C, D : ndarray
+            ``A = [[0, I], [-Omega*, -2 xi Omega*^(1/2) - Phi*' C* Phi*]]``,
+            ``B = [0; Phi*'T'B0]``, ``C = [S1 T Phi*, S2 T Phi*]``, ``D = 0``, where
+            ``C* = T'CT`` is the projected viscous damping of a model that has a C (zero
+            otherwise; the modal ratios ``xi`` add to it). A first-order ROM returns
+            its ``ss`` (its damping is built in; ``xi`` is then ignored).
+        """
+        if self.ss is not None:
+            return self.ss
+        n = self.n_r
+        xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
+        w = np.sqrt(np.clip(self.omega2, 0, None))
+        A = np.zeros((2 * n, 2 * n))
+        A[:n, n:] = np.eye(n)
+        A[n:, :n] = -np.diag(self.omega2)
+        A[n:, n:] = -np.diag(2 * xi * w)
+        if self.C_red is not None:
+            A[n:, n:] -= self.Phi.T @ self.C_red @ self.Phi
+        G = self.modal_input()
+        B = np.vstack([np.zeros_like(G), G])
+        C1, C2 = self.modal_outputs()
+        C = np.hstack([C1, C2])
+        D = np.zeros((C.shape[0], B.shape[1]))
+        return A, B, C, D
+
+    def to_control(self, xi: float | np.ndarray = 0.0):
+        """The state-space model of Eq. (18) as a python-control ``StateSpace``."""
+        import control
+
+        return control.ss(*self.state_space(xi))
+
+    def expand(self, eta: np.ndarray) -> np.ndarray:
+        """Physical displacements ``D = T eta``."""
+        if self.T is None:
+            raise ModelError("this reduced model was built without keeping T")
+        return self.T @ eta
+
+
+def project(
+    model: StructuralModel, basis: Basis, *, method: str, keep_T: bool = True
+) -> ReducedModel:
+    """Rayleigh-Ritz projection of the full model on ``T`` and the reduced eigenproblem.
+
+    Implements Eq. (14) ``K* = T'KT``, ``M* = T'MT`` with the full (lumped or
+    consistent) M, Eq. (15) by a dense symmetric solve, and the reduced control
+    matrices of Eq. (16).
+
+    Parameters
+    ----------
+    model : StructuralModel
+    basis : Basis
+    method : str
+        Name recorded in the result.
+    keep_T : bool
+        Keep ``T`` in the result (it is N x N_r dense).
+
+    Returns
+    -------
+    ReducedModel
+    """
+    T = basis.T
+    t0 = time.perf_counter()
+    K_red = congruence(model.K, T)
+    M_red = congruence(model.M, T)
+    C_red = None if model.C is None else congruence(model.C, T)
+    B_red = None if model.B0 is None else np.asarray((model.B0.T @ T).T)
+    S1_red = None if model.S1 is None else np.asarray(model.S1 @ T)
+    S2_red = None if model.S2 is None else np.asarray(model.S2 @ T)
+    t1 = time.perf_counter()
+    try:
+        w, Phi = sla.eigh(K_red, M_red)
+    except np.linalg.LinAlgError:
+        raise SingularMatrixError(
+            "the reduced mass matrix T'MT is not positive definite: the basis is rank "
+            "deficient (repeated or dependent vectors)"
+        ) from None
+    Phi = fix_signs(Phi)
+    t2 = time.perf_counter()
+    info = dict(basis.info)
+    times = dict(info.get("times_s", {}))
+    times.update(project=t1 - t0, reduced_eig=t2 - t1)
+    info["times_s"] = times
+    labels = model.labels
+    return ReducedModel(
+        method=method,
+        omega2=w,
+        Phi=Phi,
+        K_red=K_red,
+        M_red=M_red,
+        B_red=B_red,
+        S1_red=S1_red,
+        S2_red=S2_red,
+        C_red=C_red,
+        T=T if keep_T else None,
+        retained=basis.retained,
+        labels=tuple(labels[i] for i in basis.retained),
+        n_full=model.n_dof,
+        info=info,
+    )
