@@ -12,7 +12,9 @@ from typing import Literal
 import numpy as np
 import scipy.sparse as sp
 
-from .model import ModelError, StructuralModel
+from .errors import ModelError
+from .model import StructuralModel
+from .rom import modal_damping
 from .solvers import dense_modes, factorize
 
 __all__ = [
@@ -65,7 +67,7 @@ def _oscillator(omega2: np.ndarray, xi: np.ndarray, t: np.ndarray):
 
 
 class ModalSystem:
-    """Decoupled modal model ``zeta'' + 2 xi w zeta' + w^2 zeta = G u``, ``y = C1 zeta + C2 zeta'``.
+    """Modal model ``zeta'' + D zeta' + w^2 zeta = G u``, ``y = C1 zeta + C2 zeta'``.
 
     Parameters
     ----------
@@ -75,20 +77,28 @@ class ModalSystem:
         Modal input matrix (``Phi' B0``).
     C1, C2 : ndarray, shape (q, n)
         Modal displacement and velocity output matrices.
+    C_modal : ndarray, shape (n, n), optional
+        Viscous damping in modal coordinates, ``Phi' C Phi``. The modal damping is
+        ``D = 2 diag(xi w) + C_modal`` (`partcb.rom.modal_damping`); without a
+        ``C_modal`` the modes are decoupled.
     """
 
-    def __init__(self, omega2, G, C1, C2) -> None:
+    def __init__(self, omega2, G, C1, C2, C_modal=None) -> None:
         self.omega2 = np.asarray(omega2, dtype=float)
         self.G = np.atleast_2d(np.asarray(G, dtype=float))
         self.C1 = np.atleast_2d(np.asarray(C1, dtype=float))
         self.C2 = np.atleast_2d(np.asarray(C2, dtype=float))
+        self.C_modal = None if C_modal is None else np.asarray(C_modal, dtype=float)
         n = self.omega2.size
         if self.G.shape[0] != n or self.C1.shape[1] != n or self.C2.shape != self.C1.shape:
             raise ModelError("modal matrices do not match the number of modes")
+        if self.C_modal is not None and self.C_modal.shape != (n, n):
+            raise ModelError("the modal damping matrix does not match the number of modes")
 
     def truncate(self, n: int) -> ModalSystem:
         """The first ``n`` modes (direct superposition DS-n)."""
-        return ModalSystem(self.omega2[:n], self.G[:n], self.C1[:, :n], self.C2[:, :n])
+        Cm = None if self.C_modal is None else self.C_modal[:n, :n]
+        return ModalSystem(self.omega2[:n], self.G[:n], self.C1[:, :n], self.C2[:, :n], Cm)
 
 
 def modal_response(
@@ -121,6 +131,11 @@ def modal_response(
     xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
     if np.any(xi < 0) or np.any(xi >= 1):
         raise ModelError("modal damping ratios must lie in [0, 1)")
+    if sys.C_modal is not None:
+        raise ModelError(
+            "the analytic modal response needs decoupled modes: this system has a viscous "
+            "C (use its state space, e.g. partcb.metrics.ss_response)"
+        )
     f = sys.G @ np.broadcast_to(np.asarray(u, dtype=float), (sys.G.shape[1],))
     s, ds, dds = _oscillator(sys.omega2, xi, t)
     if kind == "step":
@@ -133,9 +148,9 @@ def modal_response(
 
 
 def rom_modal_system(rom) -> ModalSystem:
-    """The modal system of Eq. (18) of a `ReducedModel`."""
+    """The modal system of Eq. (18) of a `ReducedModel` (with its projected C, if any)."""
     C1, C2 = rom.modal_outputs()
-    return ModalSystem(rom.omega2, rom.modal_input(), C1, C2)
+    return ModalSystem(rom.omega2, rom.modal_input(), C1, C2, rom.modal_viscous_damping())
 
 
 def full_modes(model: StructuralModel, k: int | None = None):
@@ -169,6 +184,7 @@ def direct_superposition(
         np.asarray((model.B0.T @ Phi).T),
         np.asarray(model.S1 @ Phi),
         np.asarray(model.S2 @ Phi),
+        None if model.C is None else Phi.T @ (model.C @ Phi),
     )
 
 
@@ -244,18 +260,27 @@ def frf_full(
 
 
 def frf_modal(sys: ModalSystem, omega: np.ndarray, xi: float | np.ndarray = 0.0) -> np.ndarray:
-    """Frequency response of a modal system.
+    """Frequency response of a modal system (the FRF of Eq. 18).
 
-    ``H(w) = (C1 + i w C2) diag(1 / (w_j^2 - w^2 + 2 i xi_j w_j w)) G``.
+    ``H(w) = (C1 + i w C2) (Omega - w^2 I + i w D)^-1 G`` with ``D`` the modal damping
+    of `partcb.rom.modal_damping` (``2 diag(xi w)`` plus ``Phi' C Phi`` where there is
+    one); without a C the modes decouple and ``D`` is diagonal.
 
     Returns
     -------
     ndarray, shape (len(omega), q, p), complex
     """
     n = sys.omega2.size
+    w = np.asarray(omega, dtype=float)[:, None]
+    if sys.C_modal is not None:
+        Dm = modal_damping(sys.omega2, xi, sys.C_modal)
+        out = np.empty((w.size, sys.C1.shape[0], sys.G.shape[1]), dtype=complex)
+        for k, wk in enumerate(w[:, 0]):
+            Z = np.diag(sys.omega2 - wk**2).astype(complex) + 1j * wk * Dm
+            out[k] = (sys.C1 + 1j * wk * sys.C2) @ np.linalg.solve(Z, sys.G)
+        return out
     xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
     wj = np.sqrt(np.clip(sys.omega2, 0, None))
-    w = np.asarray(omega, dtype=float)[:, None]
     d = 1.0 / (sys.omega2 - w**2 + 2j * xi * wj * w)  # (nw, n)
     H1 = np.einsum("qn,wn,np->wqp", sys.C1, d, sys.G)
     H2 = np.einsum("qn,wn,np->wqp", sys.C2, d * (1j * w), sys.G)

@@ -18,7 +18,81 @@ from .errors import ModelError, SingularMatrixError
 from .model import StructuralModel
 from .solvers import fix_signs
 
-__all__ = ["Basis", "ReducedModel", "congruence", "project"]
+__all__ = [
+    "Basis",
+    "ReducedModel",
+    "congruence",
+    "modal_damping",
+    "modal_state_space",
+    "project",
+]
+
+
+def modal_damping(
+    omega2: np.ndarray, xi: float | np.ndarray = 0.0, C_modal: np.ndarray | None = None
+) -> np.ndarray:
+    """The modal damping matrix of Eq. (18): ``2 diag(xi omega) + Phi' C Phi``.
+
+    The one damping rule of partcb: modal damping ratios ``xi`` *add* to the projected
+    viscous damping ``Phi' C Phi`` (``Phi' T' C T Phi`` for a ROM) where the model has a
+    C. A ROM that keeps every mode therefore has the damping of
+    ``M s^2 + (C + C_xi) s + K``, with ``C_xi`` the modal damping of the full model.
+
+    Parameters
+    ----------
+    omega2 : ndarray, shape (n,)
+        Modal eigenvalues (negative round-off counts as 0).
+    xi : float or ndarray, shape (n,)
+        Modal damping ratio(s).
+    C_modal : ndarray, shape (n, n), optional
+        ``Phi' C Phi`` (it need not be diagonal).
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+    """
+    n = np.asarray(omega2).size
+    xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
+    D = np.diag(2 * xi * np.sqrt(np.clip(omega2, 0, None)))
+    return D if C_modal is None else D + C_modal
+
+
+def modal_state_space(
+    omega2: np.ndarray,
+    G: np.ndarray,
+    C1: np.ndarray,
+    C2: np.ndarray,
+    xi: float | np.ndarray = 0.0,
+    C_modal: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """First-order modal form of Eq. (18), ``x = [zeta; zeta']``: the one builder.
+
+    Parameters
+    ----------
+    omega2 : ndarray, shape (n,)
+        Modal eigenvalues ``Omega``.
+    G : ndarray, shape (n, p)
+        Modal input ``Phi' B0``.
+    C1, C2 : ndarray, shape (q, n)
+        Modal outputs ``S1 Phi``, ``S2 Phi``.
+    xi, C_modal
+        Damping, combined by `modal_damping`.
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        ``A = [[0, I], [-Omega, -(2 xi Omega^(1/2) + Phi' C Phi)]]``, ``B = [0; G]``,
+        ``C = [C1, C2]``, ``D = 0``.
+    """
+    n = np.asarray(omega2).size
+    A = np.zeros((2 * n, 2 * n))
+    A[:n, n:] = np.eye(n)
+    A[n:, :n] = -np.diag(omega2)
+    A[n:, n:] = -modal_damping(omega2, xi, C_modal)
+    B = np.vstack([np.zeros_like(G), G])
+    C = np.hstack([C1, C2])
+    D = np.zeros((C.shape[0], B.shape[1]))
+    return A, B, C, D
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,21 +219,14 @@ class ReducedModel:
         """
         if self.ss is not None:
             return self.ss
-        n = self.n_r
-        xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
-        w = np.sqrt(np.clip(self.omega2, 0, None))
-        A = np.zeros((2 * n, 2 * n))
-        A[:n, n:] = np.eye(n)
-        A[n:, :n] = -np.diag(self.omega2)
-        A[n:, n:] = -np.diag(2 * xi * w)
-        if self.C_red is not None:
-            A[n:, n:] -= self.Phi.T @ self.C_red @ self.Phi
-        G = self.modal_input()
-        B = np.vstack([np.zeros_like(G), G])
         C1, C2 = self.modal_outputs()
-        C = np.hstack([C1, C2])
-        D = np.zeros((C.shape[0], B.shape[1]))
-        return A, B, C, D
+        return modal_state_space(
+            self.omega2, self.modal_input(), C1, C2, xi, self.modal_viscous_damping()
+        )
+
+    def modal_viscous_damping(self) -> np.ndarray | None:
+        """``Phi*' T'CT Phi*``, the projected viscous damping in modal coordinates (or None)."""
+        return None if self.C_red is None else self.Phi.T @ self.C_red @ self.Phi
 
     def to_control(self, xi: float | np.ndarray = 0.0):
         """The state-space model of Eq. (18) as a python-control ``StateSpace``."""

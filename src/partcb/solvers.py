@@ -292,6 +292,9 @@ class Factor:
         self.n = A.shape[0]
         self.name = name
         self.backend = backend
+        if self.n == 0:  # every DOF retained (T = I): nothing to factor
+            self._solve, self._nnz = (lambda B: np.zeros_like(B, dtype=float)), 0
+            return
         self._solve, self._nnz, release = _BACKENDS[backend](A, name, definite)
         if release is not None:
             weakref.finalize(self, release)

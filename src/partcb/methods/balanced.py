@@ -67,7 +67,7 @@ def balanced_model(
         Size in second-order terms: the ROM has ``2 * n_modes`` states, as many as a
         second-order ROM of ``n_modes`` DOF.
     xi : float or ndarray
-        Modal damping ratio(s) of the complete model (ignored if it has a C).
+        Modal damping ratio(s) of the complete model (added to its C, if any).
     order : int, optional
         Number of states directly (overrides ``n_modes``).
 

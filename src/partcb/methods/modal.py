@@ -19,7 +19,7 @@ import scipy.sparse as sp
 from ..errors import ModelError, SingularMatrixError
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
-from ..rom import Basis
+from ..rom import Basis, modal_state_space
 from ..solvers import dense_modes, factorize, lowest_modes, mass_shift
 
 __all__ = [
@@ -180,14 +180,15 @@ def full_state_space(
     """The complete model's first-order form in modal coordinates (all or ``n`` modes).
 
     ``x = [zeta; zeta']`` with every full mode damped by ``xi`` (Eq. 18 applied to the
-    complete model, i.e. DS-N). If the model has a C, ``Phi' C Phi`` replaces the modal
-    damping (it need not be diagonal). Dense: small models only.
+    complete model, i.e. DS-N, by `partcb.rom.modal_state_space`). Where the model has
+    a C, ``Phi' C Phi`` adds to the modal damping (`partcb.rom.modal_damping`, the rule
+    of every ROM). Dense: small models only.
 
     Parameters
     ----------
     model : StructuralModel
     xi : float or ndarray
-        Modal damping ratio(s), used where the model has no C.
+        Modal damping ratio(s).
     n : int, optional
         Keep the lowest ``n`` modes (default all).
 
@@ -200,17 +201,9 @@ def full_state_space(
     if model.B0 is None or model.S1 is None:
         raise ModelError("a state-space model needs B0 (inputs) and S1/S2 (outputs)")
     w2, Phi = dense_modes(model.K.toarray(), model.M.toarray(), n)
-    k = w2.size
-    xi = np.broadcast_to(np.asarray(xi, dtype=float), (k,))
-    A = np.zeros((2 * k, 2 * k))
-    A[:k, k:] = np.eye(k)
-    A[k:, :k] = -np.diag(w2)
-    if model.C is not None:
-        A[k:, k:] = -(Phi.T @ (model.C @ Phi))
-    else:
-        A[k:, k:] = -np.diag(2 * xi * np.sqrt(np.clip(w2, 0, None)))
     G = np.asarray(model.B0.T @ Phi).T
-    B = np.vstack([np.zeros_like(G), G])
-    C = np.hstack([np.asarray(model.S1 @ Phi), np.asarray(model.S2 @ Phi)])
-    D = np.zeros((C.shape[0], B.shape[1]))
-    return (A, B, C, D), w2, Phi
+    C_modal = None if model.C is None else Phi.T @ (model.C @ Phi)
+    ss = modal_state_space(
+        w2, G, np.asarray(model.S1 @ Phi), np.asarray(model.S2 @ Phi), xi, C_modal
+    )
+    return ss, w2, Phi

@@ -205,6 +205,8 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
 def _looks_singular(F: Factor, K: sp.spmatrix, M: sp.spmatrix) -> bool:
     # Two steps of inverse iteration: a (near-)null vector dominates at once if K is
     # singular even when the factorization swallowed the zero pivot as round-off.
+    if K.shape[0] == 0:
+        return False
     x = np.ones(K.shape[0]) + np.linspace(0, 1, K.shape[0])
     for _ in range(2):
         x = F.solve(M @ x)
