@@ -8,9 +8,11 @@ from helpers import random_model
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from partcb.certify import CertificateError, sturm_check, sturm_shift
+from partcb.certify import sturm_check, sturm_shift
+from partcb.errors import CertificateError
+from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
-from partcb.reduction import partitioned_basis, project
+from partcb.rom import project
 from partcb.solvers import available_solvers, dense_modes, inertia
 from partcb.truss import paper_truss
 

@@ -6,9 +6,9 @@ from _models import free_truss
 from helpers import random_model
 
 from partcb import paper_truss
+from partcb.methods.partitioned import partitioned_basis
 from partcb.parallel import make_executor
 from partcb.partition import Partition, metis_partition
-from partcb.reduction import partitioned_basis, project
 from partcb.response import (
     cumulative_error,
     direct_superposition,
@@ -16,6 +16,7 @@ from partcb.response import (
     modal_response,
     rom_modal_system,
 )
+from partcb.rom import project
 from partcb.solvers import dense_modes
 
 

@@ -37,7 +37,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .model import PartcbError
+from .errors import CertificateError
 from .solvers import Factor, inertia
 
 __all__ = [
@@ -48,13 +48,6 @@ __all__ = [
     "SturmResult",
     "sturm_check",
 ]
-
-#: A Ritz value below this fraction of the largest is a rigid-body mode (bounded absolutely).
-RIGID_RTOL = 1e-12
-
-
-class CertificateError(PartcbError, ValueError):
-    """A certificate or Sturm count cannot be computed for this reduced model."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,14 +100,23 @@ class Interior:
         """Order N of the full model."""
         return self.K.shape[0]
 
-    def _guyan(self) -> np.ndarray:
+    def _guyan(self):
         # the Schur complement of K_sigma on the retained DOF, a small dense SPD matrix
+        # (None if it is not positive definite: K_sigma is singular)
         if "_S" not in self.__dict__:
             s, o = self.s, self.o
             K_s = self.K[s] - self.shift * self.M[s]
             S = K_s[:, s].toarray() + K_s[:, o] @ self.Psi_o
-            object.__setattr__(self, "_S", sla.cho_factor(0.5 * (S + S.T)))
+            S = 0.5 * (S + S.T)
+            ev = sla.eigvalsh(S) if S.size else np.ones(1)
+            ok = ev[0] > 1e-10 * max(float(ev[-1]), 1e-300)
+            object.__setattr__(self, "_S", sla.cho_factor(S) if ok else None)
         return self.__dict__["_S"]
+
+    @property
+    def definite(self) -> bool:
+        """True if ``K - shift M`` is positive definite (its Guyan stiffness is)."""
+        return self.s.size == 0 or self._guyan() is not None
 
     def solve(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``K_sigma^-1 Y`` for a full-space block ``Y`` (N x k).
@@ -133,6 +135,10 @@ class Interior:
         V[self.o] = A_o
         if self.s.size:
             g = Y[self.s] + self.Psi_o.T @ Y[self.o]
+            if not self.definite:
+                raise CertificateError(
+                    "K is singular (a free structure): certify with a shifted Interior"
+                )
             a_s = sla.cho_solve(self._guyan(), g)
             V[self.o] += self.Psi_o @ a_s
             V[self.s] = a_s
@@ -240,20 +246,22 @@ def ritz_bounds(
             down = -np.inf  # the highest Ritz value: nothing proves a gap below it
         gap = min(up, down)
         e[idx] = min(eps_c, eps_c**2 / gap) if gap > 0 else eps_c
-    rigid = np.abs(theta) <= RIGID_RTOL * max(float(np.abs(theta).max()), 1e-300)
     out = {}
     for key, ee in (("error_bound", e), ("linear_bound", e_lin)):
         # certified lower bound of lambda_j: from the Rayleigh quotient, less round-off
         lower = (1.0 / (mu + ee)) * (1 - floor) + sigma - np.abs(theta - sigma - th)
         absolute = theta - lower
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rel = np.where(lower > 0, absolute / lower, np.inf)
+        # where no positive lower bound is proved (rigid-body modes) the bound is absolute,
+        # relative to the largest reduced eigenvalue
+        rigid = lower <= 0
+        rel = np.empty(k)
+        rel[~rigid] = absolute[~rigid] / lower[~rigid]
         rel[rigid] = absolute[rigid] / float(np.abs(theta).max())
         out[key] = rel
         if key == "error_bound":
             out["lower"] = lower
+            out["rigid"] = rigid
     out["eps"] = eps
-    out["rigid"] = rigid
     return out
 
 
