@@ -47,7 +47,7 @@ def test_balance_trend_and_extreme(res):
 def test_claims_table_reports_failures_honestly(res):
     rows = claims_table(res)
     verdict = {r["claim"]: r["verdict"] for r in rows}
-    assert set(verdict.values()) <= {"holds", "does not hold"}
+    assert set(verdict.values()) <= {"holds", "does not hold", "not a claim"}
     # on the reconstructed truss these two do not reproduce (README says so, with numbers)
     assert verdict["eps(SRM) < eps(DS34) for every r from 4/34 to 34/34 (T_f = 0.1 s)"] == (
         "does not hold"
@@ -111,3 +111,15 @@ def test_readme_claims_table_matches_a_fresh_run(res):
         ["figure", "paper's claim", "partcb (reconstructed truss)", "verdict"],
     )
     assert table in readme
+
+
+def test_refined_srm34_beyond_the_paper(res):
+    ref = res["refined"]
+    # issue 9's target on the truss: lowest 10 within 1e-8, certified, better step response
+    assert max(abs(e) for e in ref["relerr_lowest10"]) <= 1e-8
+    assert all(
+        abs(e) <= b for e, b in zip(ref["relerr_lowest10"], ref["bound_lowest10"], strict=True)
+    )
+    assert ref["eps_srm34r"] < res["response"]["eps_srm34"]
+    row = claims_table(res)[-1]
+    assert row["figure"] == "beyond" and row["verdict"] == "not a claim"

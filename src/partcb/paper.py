@@ -30,6 +30,8 @@ __all__ = ["run_experiments", "run_paper", "claims_table"]
 
 #: The paper's SRM34 split: n_1q = 10, n_2q = 20 (n_2s = 4 actuator DOF).
 SRM34_MODES = (10, 20)
+#: Tolerance of the refined SRM34 (not in the paper; `partcb.refine`).
+REFINE_TOL = 1e-10
 TF_RESPONSE = 0.01  # s, Fig. 4 and Fig. 6
 TF_BALANCE = 0.1  # s, Fig. 5
 
@@ -62,8 +64,8 @@ def run_experiments(**truss_options) -> dict:
     w_full, Phi_full = full_modes(model)
     ds = direct_superposition(model, w_full, Phi_full)
 
-    def srm(n1q: int, n2q: int):
-        rom = reduce(model, partition=part, n_modes=[n1q, n2q])
+    def srm(n1q: int, n2q: int, tol: float | None = None):
+        rom = reduce(model, partition=part, n_modes=[n1q, n2q], tol=tol)
         return rom, rom_modal_system(rom)
 
     def u_a(sys, t):
@@ -107,6 +109,20 @@ def run_experiments(**truss_options) -> dict:
         "u_ref_max": float(np.abs(ref).max()),
         "ds_modes_to_match_srm34": match,
         "eps_ds_n": eps_ds_n,
+    }
+
+    # beyond the paper: the same N_r = 34 basis refined with the K_oo factor
+    rom_r, srm34r = srm(*SRM34_MODES, tol=REFINE_TOL)
+    y_srm34r = u_a(srm34r, t)
+    w_r = rom_r.omega2
+    refined = {
+        "tol": REFINE_TOL,
+        "steps": rom_r.info["refine"]["steps"],
+        "n_target": rom_r.info["refine"]["n_target"],
+        "relerr_lowest10": ((w_r[:n_lo] - w_full[:n_lo]) / w_full[:n_lo]).tolist(),
+        "bound_lowest10": rom_r.info["certificate"]["error_bound"][:n_lo],
+        "eps_srm34r": cumulative_error(t, y_srm34r, ref),
+        "maxerr_srm34r": max_error(y_srm34r, ref),
     }
 
     # 3. balance index (Fig. 5), T_f = 0.1 s, n_1q + n_2q = 30
@@ -154,6 +170,7 @@ def run_experiments(**truss_options) -> dict:
         "ref": ref,
         "ds34": y_ds34,
         "srm34": y_srm34,
+        "srm34r": y_srm34r,
         "srm4": y_srm4,
         "ds4": y_ds4,
     }
@@ -163,6 +180,7 @@ def run_experiments(**truss_options) -> dict:
         "response": resp,
         "balance": balance,
         "extreme": extreme,
+        "refined": refined,
         "_curves": curves,
     }
 
@@ -251,10 +269,24 @@ def claims_table(res: dict) -> list[dict]:
             rel_ds4 > 0.2,
         ),
     ]
-    return [
+    out = [
         {"figure": f, "claim": c, "ours": o, "verdict": "holds" if ok else "does not hold"}
         for f, c, o, ok in rows
     ]
+    ref = res.get("refined")
+    if ref is not None:  # beyond the paper: no claim to hold, so no verdict
+        out.append(
+            {
+                "figure": "beyond",
+                "claim": f"refined SRM34 (same N_r = 34, tol {ref['tol']:.0e}; not in the paper)",
+                "ours": f"{ref['steps']} refinement steps; lowest 10: max rel. error "
+                f"{max(ref['relerr_lowest10']):.1e} (certified <= "
+                f"{max(ref['bound_lowest10']):.1e}); eps = {ref['eps_srm34r']:.2e} m s "
+                f"(SRM34 {resp['eps_srm34']:.2e})",
+                "verdict": "not a claim",
+            }
+        )
+    return out
 
 
 def _markdown_table(rows: list[dict], keys: list[str], headers: list[str]) -> str:
@@ -301,7 +333,12 @@ def _figures(res: dict, out: Path, truss_options: dict) -> list[str]:
     plots.save(ax, out / "fig3_eigenvalues.png")
     ax, _ = plots.response_figure(
         c["t"],
-        {"DS84 (exact)": c["ref"], "DS34": c["ds34"], "SRM34": c["srm34"]},
+        {
+            "DS84 (exact)": c["ref"],
+            "DS34": c["ds34"],
+            "SRM34": c["srm34"],
+            "SRM34 refined": c["srm34r"],
+        },
         title="Tip displacement under four 1000 N step forces",
     )
     plots.save(ax, out / "fig4_response.png")

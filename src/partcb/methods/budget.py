@@ -17,6 +17,7 @@ returned in `ModeBudget.modes` so that `partcb.methods.partitioned.partitioned_b
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
@@ -28,6 +29,7 @@ from .. import solvers
 from ..errors import ModelError
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
+from ..refine import DEFAULT_MAX_STEPS
 from ..rom import Basis
 from .partitioned import SubdomainModes, partitioned_basis, subdomain_eig
 
@@ -494,11 +496,18 @@ def budgeted_basis(
     fmax_factor: float | None = None,
     max_modes: int | None = None,
     progress: Callable | None = None,
+    tol: float | None = None,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    n_target: int | None = None,
+    refine_progress: Callable[[int, float], None] | None = None,
 ) -> Basis:
     """The partitioned basis (Eq. 13) with its mode budget chosen by `mode_budget`.
 
     The modes the budget solved for are reused, not solved again. ``info["budget"]``
-    is `ModeBudget.to_dict` and ``info["times_s"]["budget"]`` its time.
+    is `ModeBudget.to_dict` and ``info["times_s"]["budget"]`` its time. With ``tol``
+    the basis is refined (`partcb.refine`) until the reduced modes below the budget's
+    cut-off (or the lowest ``n_target``) are certified to ``tol``; ``max_steps``,
+    ``refine_progress`` as in `partitioned_basis`.
 
     Returns
     -------
@@ -530,7 +539,12 @@ def budgeted_basis(
         free_free=free_free,
         executor=executor,
         subdomain_modes=budget.modes,
+        tol=tol,
+        max_steps=max_steps,
+        n_target=n_target,
+        cutoff_omega2=None if budget.cutoff_hz is None else (2 * np.pi * budget.cutoff_hz) ** 2,
+        progress=refine_progress,
     )
     info = dict(basis.info, budget=budget.to_dict())
     info["times_s"] = {"budget": t_budget, **basis.info.get("times_s", {})}
-    return Basis(basis.T, basis.retained, info)
+    return dataclasses.replace(basis, info=info)
