@@ -10,7 +10,10 @@ separate child processes (so each peak memory is its own):
 - what a user would run instead: ``scipy.sparse.linalg.eigsh(K, k=N_r, M=M, sigma=0)``
   with the same fast solver as ``OPinv`` (factorization included), and with scipy's
   default solver (SuperLU) under a time limit;
-- the subdomain stage alone on a Dask ``LocalCluster`` of 1 and of 2 worker processes.
+- the subdomain stage alone on a Dask ``LocalCluster`` of 1 and of 2 worker processes;
+- the refined ROM (``--tol``, default 1e-6, applied to the lowest ``--target`` = 20 modes):
+  its build time beside the plain one, the refinement steps, the lowest-20 eigenvalue
+  error against eigsh and the largest certified bound of the lowest 20.
 
 Usage::
 
@@ -109,7 +112,7 @@ def _rss_mb() -> tuple[float, float]:
 # ----- the stages, each run in its own child process ---------------------------------
 
 
-def stage_rom(n_dof, n_sub, solver, jobs):
+def stage_rom(n_dof, n_sub, solver, jobs, tol=None, n_target=None):
     from partcb.methods import reduce
     from partcb.parallel import make_executor
 
@@ -122,9 +125,17 @@ def stage_rom(n_dof, n_sub, solver, jobs):
     t0 = time.perf_counter()  # worker start-up (if any) is part of the build
     with make_executor(jobs) as ex:
         rom = reduce(
-            model, partition=part, n_modes=n_modes, solver=solver, executor=ex, keep_T=False
+            model,
+            partition=part,
+            n_modes=n_modes,
+            solver=solver,
+            executor=ex,
+            keep_T=False,
+            tol=tol,
+            n_target=n_target,
         )
     t_build = time.perf_counter() - t0
+    cert = rom.info.get("certificate", {}).get("error_bound")
     rss_self, rss_child = _rss_mb()
     return {
         "n_dof": model.n_dof,
@@ -139,6 +150,8 @@ def stage_rom(n_dof, n_sub, solver, jobs):
         "t_build": t_build,
         "times_s": rom.info["times_s"],
         "omega2": rom.omega2[:20].tolist(),
+        "bound20": None if cert is None else float(max(cert[:20])),
+        "refine": rom.info.get("refine"),
         "peak_mem_mb": rss_self,
         "peak_mem_worker_mb": rss_child if jobs > 1 else None,
         # the size of the K_oo factor the build made (PARDISO reports it for free)
@@ -308,7 +321,7 @@ def machine() -> dict:
 
 
 def bench_size(n_dof, args) -> dict:
-    rec: dict = {"requested": n_dof}
+    rec: dict = {"requested": n_dof, "tol": args.tol or None}
     rom = run_child(stage_rom, (n_dof, args.subdomains, args.solver, args.jobs))
     rec.update(rom)
     rec["loadavg"] = os.getloadavg()[0]
@@ -325,6 +338,23 @@ def bench_size(n_dof, args) -> dict:
     rec["eig_err20"] = (
         _rel_err(rom["omega2"], floor["omega2_eigsh"]) if "omega2_eigsh" in floor else None
     )
+    if args.tol:  # the refined build, in its own child process, beside the plain one
+        ref = run_child(
+            stage_rom, (n_dof, args.subdomains, args.solver, args.jobs, args.tol, args.target)
+        )
+        rec["t_build_refined"] = ref["t_build"]
+        rec["times_s_refined"] = ref["times_s"]
+        rec["peak_mem_refined_mb"] = ref["peak_mem_mb"]
+        rec["refine_steps"] = ref["refine"]["steps"]
+        rec["refine_n_target"] = ref["refine"]["n_target"]
+        rec["bound20_refined"] = ref["bound20"]
+        rec["omega2_refined"] = ref["omega2"]
+        rec["eig_err20_refined"] = (
+            _rel_err(ref["omega2"], floor["omega2_eigsh"]) if "omega2_eigsh" in floor else None
+        )
+        rec["ratio_refined_eigsh"] = (
+            ref["t_build"] / rec["t_eigsh_same_solver"] if rec["t_eigsh_same_solver"] else None
+        )
     if "omega2_eigsh" in floor:  # mode by mode, for the record
         w, w_ref = np.asarray(rom["omega2"]), np.asarray(floor["omega2_eigsh"])
         n = min(w.size, w_ref.size)
@@ -361,8 +391,8 @@ def table(records) -> str:
     head = (
         "| N | N_s | N_r | solver | jobs | factor K_oo s | subdomain modes s | solve T s | "
         "project s | reduced eig s | **build s** | floor s | build/floor | eigsh (same) s | "
-        "build/eigsh | eigsh (default) s | build/eigsh default | eig_err20 | peak MB | "
-        "factor MB | Dask sub 1w / 2w s |"
+        "build/eigsh | eigsh (default) s | build/eigsh default | eig_err20 | bound20 | "
+        "peak MB | factor MB | Dask sub 1w / 2w s |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in records:
@@ -377,10 +407,29 @@ def table(records) -> str:
             f"| {r['t_factor']:.2f} | {r['ratio_build_factor']:.2f} "
             f"| {_f(r['t_eigsh_same_solver'])} | {_f(r['ratio_build_eigsh'], '{:.3f}')} "
             f"| {dflt} | {_f(r['ratio_build_eigsh_default'], '{:.4f}')} "
-            f"| {_f(r['eig_err20'], '{:.1e}')} | {r['peak_mem_mb']:.0f} "
+            f"| {_f(r['eig_err20'], '{:.1e}')} | {_f(r.get('bound20'), '{:.1e}')} "
+            f"| {r['peak_mem_mb']:.0f} "
             f"| {_f(r['factor_mb'], '{:.0f}')} "
             f"| {_f(r['t_sub_dask1'], '{:.2f}')} / {_f(r['t_sub_dask2'], '{:.2f}')} |"
         )
+    refined = [r for r in records if r.get("t_build_refined") is not None]
+    if refined:
+        lines += [
+            "",
+            "| N | N_s | N_r | tol | targets | refine steps | build s | **build refined s** | "
+            "eigsh (same) s | refined/eigsh | eig_err20 | **eig_err20 refined** | "
+            "bound20 refined | peak MB refined |",
+            "|" + "---|" * 14,
+        ]
+        for r in refined:
+            lines.append(
+                f"| {r['n_dof']:,} | {r['n_subdomains']} | {r['n_r']} | {r['tol']:.0e} "
+                f"| {r['refine_n_target']} | {r['refine_steps']} | {r['t_build']:.2f} "
+                f"| **{r['t_build_refined']:.2f}** | {_f(r['t_eigsh_same_solver'])} "
+                f"| {_f(r['ratio_refined_eigsh'], '{:.3f}')} "
+                f"| {_f(r['eig_err20'], '{:.1e}')} | **{_f(r['eig_err20_refined'], '{:.1e}')}** "
+                f"| {_f(r['bound20_refined'], '{:.1e}')} | {r['peak_mem_refined_mb']:.0f} |"
+            )
     return "\n".join(lines)
 
 
@@ -395,6 +444,19 @@ def main(argv=None) -> int:
     p.add_argument("--no-eigsh", action="store_true", help="skip the eigsh reference")
     p.add_argument("--no-dask", action="store_true", help="skip the Dask runs")
     p.add_argument(
+        "--tol",
+        type=float,
+        default=1e-6,
+        help="also build the refined ROM to this certified tolerance (0: skip; default 1e-6)",
+    )
+    p.add_argument(
+        "--target",
+        type=int,
+        default=20,
+        help="modes the tolerance applies to in the refined build (default 20, the lowest "
+        "20 the table reports; 0: the mode budget's rule)",
+    )
+    p.add_argument(
         "--floor-from-build",
         action="store_true",
         help="take the floor from the build's K_oo factorization stage (no eigsh either)",
@@ -406,6 +468,7 @@ def main(argv=None) -> int:
         "--default-timeout", type=float, default=1800.0, help="time limit of default eigsh [s]"
     )
     args = p.parse_args(argv)
+    args.target = args.target or None
     sizes = [float(s) for s in args.sizes.split(",") if s.strip()]
     if args.large:
         sizes.append(1e6)
