@@ -50,15 +50,16 @@ def test_issue_command_as_written(mtx, lattice, capsys, monkeypatch):
     n_r = 40 + 4
     assert rom.K_red.shape == rom.M_red.shape == (n_r, n_r)
     assert rom.B_red.shape == (n_r, 4)  # unit forces at the 4 retained DOF
-    assert rom.A.shape == (2 * n_r, 2 * n_r) and rom.B.shape == (2 * n_r, 4)
-    assert rom.C.shape == (4, 2 * n_r) and rom.D.shape == (4, 4)
+    A, B, C, D = rom.state_space()  # with the xi it was saved with
+    assert A.shape == (2 * n_r, 2 * n_r) and B.shape == (2 * n_r, 4)
+    assert C.shape == (4, 2 * n_r) and D.shape == (4, 4)
     assert list(rom.retained) == [12, 40, 41, 97]
-    assert rom.retained_labels == ("12", "40", "41", "97")
-    assert np.all(np.diff(rom.eigenvalues) >= 0)
+    assert rom.labels == ("12", "40", "41", "97")
+    assert np.all(np.diff(rom.omega2) >= 0)
     # Rayleigh-Ritz upper bounds, close for the lowest modes
-    rel = (rom.eigenvalues[:4] - w[:4]) / w[:4]
+    rel = (rom.omega2[:4] - w[:4]) / w[:4]
     assert np.all(rel > -1e-9) and rel.max() < 0.05
-    s = rom.settings
+    s = rom.info["settings"]
     assert s["budget"]["rule"] == "total" and sum(s["budget"]["n_modes"]) == 40
     assert s["partition"]["n_subdomains"] == 4 and s["default_inputs"] is True
     for word in (
@@ -72,9 +73,9 @@ def test_issue_command_as_written(mtx, lattice, capsys, monkeypatch):
     ):
         assert word in out
     # unit input and output at the retained DOF: B0 = S1' = identity columns
-    G = rom.B[n_r:]
+    G = B[n_r:]
     np.testing.assert_allclose(G, rom.Phi.T @ rom.B_red, atol=1e-12)
-    np.testing.assert_allclose(rom.C[:, :n_r], G.T, atol=1e-10)
+    np.testing.assert_allclose(C[:, :n_r], G.T, atol=1e-10)
     # deterministic: a second run gives the same file contents
     assert (
         _run(["reduce", "-K", "K.mtx", "-M", "M.mtx", *ISSUE_ARGS, "--out", "b.npz", "-q"], capsys)[
@@ -83,8 +84,10 @@ def test_issue_command_as_written(mtx, lattice, capsys, monkeypatch):
         == 0
     )
     again = load_rom(mtx / "b.npz")
-    for key in ("K_red", "M_red", "B_red", "A", "B", "C"):
+    for key in ("K_red", "M_red", "B_red", "Phi"):
         np.testing.assert_array_equal(getattr(again, key), getattr(rom, key))
+    for a, b in zip(again.state_space(), rom.state_space(), strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def _formats(tmp_path, model):
@@ -142,12 +145,16 @@ def test_every_format_gives_the_same_rom(tmp_path, lattice, capsys):
         assert rom.B_red.shape[1] == 1, fmt  # the file's B0
         assert list(rom.retained) == [12, 30, 40, 200], fmt
         labelled = fmt in ("npz", "mat", "mat73")
-        assert (rom.retained_labels[0] == m.labels[12]) == labelled, fmt
+        assert (rom.labels[0] == m.labels[12]) == labelled, fmt
         if ref is None:
             ref = rom
-        np.testing.assert_allclose(rom.eigenvalues, ref.eigenvalues, rtol=1e-10, err_msg=fmt)
+        np.testing.assert_allclose(rom.omega2, ref.omega2, rtol=1e-10, err_msg=fmt)
         np.testing.assert_allclose(
-            np.abs(rom.B[rom.n_r :]), np.abs(ref.B[ref.n_r :]), rtol=1e-8, atol=1e-12, err_msg=fmt
+            np.abs(rom.modal_input()),
+            np.abs(ref.modal_input()),
+            rtol=1e-8,
+            atol=1e-12,
+            err_msg=fmt,
         )
 
 
@@ -175,10 +182,11 @@ def test_options(tmp_path, lattice, capsys):
     assert "mode budget (explicit): n_iq = 10, 15" in out
     rom = load_rom(tmp_path / "r.mat")
     assert rom.T.shape == (m.n_dof, 27)
-    assert set(rom.retained_labels) == {"50:UX", m.labels[97]}
+    assert set(rom.labels) == {"50:UX", m.labels[97]}
     n = rom.n_r
-    wn = np.sqrt(np.clip(rom.eigenvalues, 0, None))
-    np.testing.assert_allclose(-np.diag(rom.A[n:, n:]), 2 * 0.02 * wn, atol=1e-12)
+    wn = np.sqrt(np.clip(rom.omega2, 0, None))
+    A = rom.state_space()[0]  # the saved xi = 0.02
+    np.testing.assert_allclose(-np.diag(A[n:, n:]), 2 * 0.02 * wn, atol=1e-12)
     # band rule with factor and cap
     rc, out, err = _run(
         [
@@ -198,7 +206,7 @@ def test_options(tmp_path, lattice, capsys):
     )
     assert rc == 0, err
     assert "below 2 x 100 Hz" in out and "capped at max_modes = 6" in out
-    assert sum(load_rom(tmp_path / "b.npz").settings["budget"]["n_modes"]) == 6
+    assert sum(load_rom(tmp_path / "b.npz").info["settings"]["budget"]["n_modes"]) == 6
     # partition file and per-mode damping list
     (tmp_path / "p.txt").write_text(
         "node,subdomain\n" + "".join(f"{n},{int(n >= 45)}\n" for n in np.unique(m.dof_nodes))
@@ -375,7 +383,7 @@ def test_parallel_jobs_give_the_same_rom(mtx, capsys):
     rc, _, err = _run([*base, "--jobs", "2", "--solver", "splu", "--out", mtx / "par.npz"], capsys)
     assert rc == 0, err
     a, b = load_rom(mtx / "serial.npz"), load_rom(mtx / "par.npz")
-    np.testing.assert_allclose(b.eigenvalues, a.eigenvalues, rtol=1e-10)
+    np.testing.assert_allclose(b.omega2, a.omega2, rtol=1e-10)
 
 
 def test_missing_extra_gives_one_line(monkeypatch, capsys, tmp_path):

@@ -25,8 +25,10 @@ from partcb.io import (
     save_model,
     save_rom,
 )
+from partcb.io.formats import read_file
 from partcb.methods import reduce
 from partcb.partition import Partition
+from partcb.rom import StateSpaceROM
 
 MATRICES = ("K", "M", "C", "B0", "S1", "S2")
 
@@ -261,20 +263,26 @@ def test_rom_round_trip(tmp_path, rom, ext, xi):
     settings = {"n_modes": [np.int64(10), 20], "solver": "auto", "xi": xi}
     f = save_rom(rom, tmp_path / f"rom.{ext}", xi=xi, settings=settings)
     r = load_rom(f)
-    for got, want in zip((r.A, r.B, r.C, r.D), rom.state_space(xi), strict=True):
+    stored = read_file(f)[1]
+    for key, got, want in zip("ABCD", r.state_space(), rom.state_space(xi), strict=True):
         assert got.shape == want.shape and np.array_equal(got, want)
-    assert np.array_equal(r.eigenvalues, rom.omega2)
-    assert np.all(np.diff(r.eigenvalues) >= 0)
+        assert np.array_equal(np.atleast_2d(stored[key]).reshape(want.shape), want), key
+    assert np.array_equal(r.omega2, rom.omega2)
+    assert np.all(np.diff(r.omega2) >= 0)
     for key in ("K_red", "M_red", "B_red", "S1_red", "S2_red", "Phi"):
         assert np.array_equal(getattr(r, key), getattr(rom, key)), key
     assert r.T is None
     assert r.retained.tolist() == rom.retained.tolist()
-    assert r.retained_labels == rom.labels == ("28:UX", "29:UX", "30:UX", "31:UX")
+    assert r.labels == rom.labels == ("28:UX", "29:UX", "30:UX", "31:UX")
     assert r.method == rom.method and r.n_full == 84
     assert np.array_equal(np.asarray(r.xi), np.asarray(xi))
-    assert r.settings == {"n_modes": [10, 20], "solver": "auto", "xi": np.asarray(xi).tolist()}
+    assert r.info["settings"] == {
+        "n_modes": [10, 20],
+        "solver": "auto",
+        "xi": np.asarray(xi).tolist(),
+    }
     sys_ = r.to_control()
-    assert np.array_equal(sys_.A, r.A) and sys_.ninputs == 1 and sys_.noutputs == 1
+    assert np.array_equal(sys_.A, r.state_space()[0]) and sys_.ninputs == 1 and sys_.noutputs == 1
 
 
 def test_rom_with_T_and_without_io(tmp_path, rom):
@@ -282,9 +290,27 @@ def test_rom_with_T_and_without_io(tmp_path, rom):
     assert np.array_equal(load_rom(f).T, rom.T)
     # A ROM of a model with no B0/S1 still has A, with zero inputs and outputs.
     bare = dataclasses.replace(rom, B_red=None, S1_red=None, S2_red=None)
-    r = load_rom(save_rom(bare, tmp_path / "bare.npz", xi=0.01))
-    assert r.A.shape == (2 * rom.n_r,) * 2 and r.B.shape == (2 * rom.n_r, 0)
-    assert r.C.shape == (0, 2 * rom.n_r) and r.B_red is None
+    f = save_rom(bare, tmp_path / "bare.npz", xi=0.01)
+    stored = read_file(f)[1]
+    assert stored["A"].shape == (2 * rom.n_r,) * 2 and stored["B"].shape == (2 * rom.n_r, 0)
+    assert stored["C"].shape == (0, 2 * rom.n_r)
+    assert load_rom(f).B_red is None
+
+
+@pytest.mark.parametrize("ext", ["npz", "mat"])
+def test_balanced_rom_round_trip(tmp_path, truss, ext):
+    pytest.importorskip("control")
+    rom = reduce(truss, "balanced", n_modes=6)
+    assert isinstance(rom, StateSpaceROM)
+    r = load_rom(save_rom(rom, tmp_path / f"bal.{ext}", settings={"note": "bt"}))
+    assert isinstance(r, StateSpaceROM)
+    for got, want in zip(r.state_space(), rom.state_space(), strict=True):
+        assert got.shape == want.shape and np.array_equal(got, want)
+    assert np.array_equal(r.omega2, rom.omega2) and r.n_r == rom.n_r == 6
+    assert r.method == "balanced" and r.n_full == truss.n_dof
+    assert r.info["hsv"] == rom.info["hsv"] and r.info["settings"] == {"note": "bt"}
+    with pytest.raises(ModelError, match="no basis T"):
+        save_rom(rom, tmp_path / "t.npz", include_T=True)
 
 
 def test_rom_and_model_files_are_not_confused(tmp_path, rom, truss):

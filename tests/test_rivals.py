@@ -12,6 +12,7 @@ from partcb.methods.modal import full_state_space
 from partcb.methods.substructure import craig_bampton_basis, interface_dofs, spread_modes
 from partcb.model import ModelError, StructuralModel
 from partcb.partition import Partition
+from partcb.rom import StateSpaceROM
 from partcb.solvers import fix_signs
 
 
@@ -184,7 +185,7 @@ def test_balanced_truncation_hsv_and_error_bound():
     np.testing.assert_allclose(hsv, hsv_ref, rtol=1e-6, atol=1e-9 * hsv[0])
     Ar, Br, Cr, Dr = rom.state_space()
     r = Ar.shape[0]
-    assert r == 8 and rom.n_r == 4 and rom.T is None
+    assert r == 8 and rom.n_r == 4 and isinstance(rom, StateSpaceROM)
     # a balanced truncation keeps exactly the leading Hankel singular values
     np.testing.assert_allclose(_gramians_hsv(Ar, Br, Cr), hsv[:r], rtol=1e-6)
     # H-infinity error bound 2 * sum of the discarded HSV, on sampled frequencies

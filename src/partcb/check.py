@@ -1,7 +1,7 @@
 """Evidence that a reduced model is faithful to the full one.
 
-`check_rom` compares a reduced model (a `partcb.rom.ReducedModel` or a ROM file
-read by `partcb.io.load_rom`) with the full model it came from:
+`check_rom` compares a second-order reduced model (a `partcb.rom.ReducedModel`, made by
+`partcb.reduce` or read by `partcb.io.load_rom`) with the full model it came from:
 
 - the lowest ``k`` natural frequencies, reduced vs full (the full ones by a sparse
   shift-invert eigen-solve, skipped above `FULL_EIG_MAX` DOF);
@@ -24,13 +24,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .errors import SingularMatrixError
 from .model import ModelError, StructuralModel
 from .response import ModalSystem, frf_full, frf_modal, mac
-from .solvers import fix_signs, lowest_modes, mass_shift
+from .rom import ReducedModel
+from .solvers import lowest_modes, mass_shift
 
 __all__ = [
     "FULL_EIG_MAX",
@@ -196,24 +196,6 @@ class CheckReport:
         return "\n".join(out) + "\n"
 
 
-def _rom_view(rom):
-    """``(omega2, Phi, T, B_red, S1_red, S2_red, retained)`` of a ReducedModel or RomFile."""
-    omega2 = np.asarray(rom.omega2 if hasattr(rom, "omega2") else rom.eigenvalues)
-    Phi = getattr(rom, "Phi", None)
-    if Phi is None:
-        w, Phi = sla.eigh(rom.K_red, rom.M_red)
-        Phi = fix_signs(Phi)
-    return (
-        omega2,
-        np.asarray(Phi),
-        getattr(rom, "T", None),
-        getattr(rom, "B_red", None),
-        getattr(rom, "S1_red", None),
-        getattr(rom, "S2_red", None),
-        np.asarray(rom.retained, dtype=np.int64),
-    )
-
-
 def default_io(model: StructuralModel, retained: np.ndarray) -> StructuralModel:
     """Give a model without actuators or sensors unit ones at the retained DOF.
 
@@ -275,7 +257,7 @@ def check_rom(
     model : StructuralModel
         The full model (with the B0/S1/S2 the ROM was made with; a bare K, M model
         gets unit inputs/outputs at the ROM's retained DOF, see `default_io`).
-    rom : ReducedModel or RomFile
+    rom : ReducedModel
         The reduced model. MAC and residuals need its basis ``T``.
     k : int
         Number of lowest modes to compare.
@@ -304,9 +286,21 @@ def check_rom(
     """
     if int(n_freq) < 1:
         raise ModelError(f"n_freq must be at least 1, got {n_freq}")
-    omega2, Phi, T, B_red, S1_red, S2_red, retained = _rom_view(rom)
+    if not isinstance(rom, ReducedModel):
+        raise ModelError(
+            f"check needs a second-order ROM (mode shapes, T); a {rom.method} ROM is first order"
+        )
+    omega2, Phi, T, B_red, S1_red, S2_red = (
+        rom.omega2,
+        rom.Phi,
+        rom.T,
+        rom.B_red,
+        rom.S1_red,
+        rom.S2_red,
+    )
+    retained = np.asarray(rom.retained, dtype=np.int64)
     n_r = omega2.size
-    n_full = int(getattr(rom, "n_full", model.n_dof))
+    n_full = rom.n_full
     if n_full != model.n_dof or (T is not None and T.shape[0] != model.n_dof):
         raise ModelError(
             f"the ROM was made from a model with {n_full} DOF, this model has {model.n_dof}"

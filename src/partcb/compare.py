@@ -58,7 +58,7 @@ from .metrics import (
 from .model import StructuralModel, retained_dofs
 from .partition import Partition
 from .report import runs_table, write_outputs
-from .rom import ReducedModel
+from .rom import ROM
 from .solvers import factorize
 
 __all__ = [
@@ -83,7 +83,7 @@ FULL_DESIGN_MAX_DOF = 500
 # ------------------------------------------------------------------- one run
 def evaluate(
     model: StructuralModel,
-    rom: ReducedModel,
+    rom: ROM,
     ref: Reference,
     *,
     k_eig: int = 10,
@@ -185,7 +185,7 @@ def method_options(
     raise ModelError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
 
 
-def _timed_reduce(model, method, xi, solver, options) -> tuple[ReducedModel, float, float]:
+def _timed_reduce(model, method, xi, solver, options) -> tuple[ROM, float, float]:
     opts = dict(options, solver=solver)
     if method == "balanced":
         opts["xi"] = xi
@@ -315,7 +315,7 @@ def compare_model(
         poles = r.pop("_poles")
         r = {"method": method, **r, "build_s": build_s, "peak_mb": peak_mb}
         if method == "balanced":
-            r["states"] = int(rom.ss[0].shape[0])
+            r["states"] = int(rom.n_states)
             r["hsv_discarded_sum"] = rom.info["hsv_discarded_sum"]
         if method in ("partitioned", "craig_bampton"):
             r["n_modes"] = rom.info["n_modes"]

@@ -25,7 +25,7 @@ from .response import (
     modal_response,
     rom_modal_system,
 )
-from .rom import ReducedModel
+from .rom import ROM, StateSpaceROM
 from .solvers import factorize
 
 __all__ = [
@@ -304,9 +304,9 @@ def ss_frf(A, B, C, D, omega: np.ndarray) -> np.ndarray:
     return np.einsum("qn,wn,np->wqp", CV, d, VB) + D
 
 
-def is_first_order(rom: ReducedModel) -> bool:
+def is_first_order(rom: ROM) -> bool:
     """Whether ``rom`` exists only in first-order form (balanced truncation)."""
-    return rom.ss is not None
+    return isinstance(rom, StateSpaceROM)
 
 
 # ------------------------------------------------------------------- metrics
@@ -346,7 +346,7 @@ def match_modes(w2_rom: np.ndarray, w2_full: np.ndarray) -> np.ndarray:
 MAC_RTOL = 1e-6
 
 
-def eigen_metrics(rom: ReducedModel, ref: Reference, model: StructuralModel, k: int = 10) -> dict:
+def eigen_metrics(rom: ROM, ref: Reference, model: StructuralModel, k: int = 10) -> dict:
     """Relative eigenvalue errors and MAC of the ROM's lowest ``k`` modes (one rule).
 
     Every method: the ROM's lowest ``k`` eigenvalues ``omega*_i^2`` (first-order ROMs:
@@ -399,21 +399,21 @@ def eigen_metrics(rom: ReducedModel, ref: Reference, model: StructuralModel, k: 
     return out
 
 
-def rom_response(rom: ReducedModel, t: np.ndarray, kind: str, xi: float) -> np.ndarray:
+def rom_response(rom: ROM, t: np.ndarray, kind: str, xi: float) -> np.ndarray:
     """Step or impulse response of a ROM (unit input on every actuator)."""
     if is_first_order(rom):
-        return ss_response(*rom.ss, t, kind)
+        return ss_response(*rom.state_space(), t, kind)
     return modal_response(rom_modal_system(rom), t, kind=kind, xi=xi)
 
 
-def rom_frf(rom: ReducedModel, omega: np.ndarray, xi: float) -> np.ndarray:
+def rom_frf(rom: ROM, omega: np.ndarray, xi: float) -> np.ndarray:
     """FRF of a ROM at the angular frequencies ``omega``."""
     if is_first_order(rom):
-        return ss_frf(*rom.ss, omega)
+        return ss_frf(*rom.state_space(), omega)
     return frf_modal(rom_modal_system(rom), omega, xi)
 
 
-def response_metrics(rom: ReducedModel, ref: Reference) -> dict:
+def response_metrics(rom: ROM, ref: Reference) -> dict:
     """Step and impulse errors at the sensors, normalised by the reference's maximum.
 
     Returns
@@ -441,7 +441,7 @@ def sigma_max(H: np.ndarray) -> np.ndarray:
     return np.linalg.norm(H, ord=2, axis=(1, 2))
 
 
-def frf_metrics(rom: ReducedModel, ref: Reference) -> dict:
+def frf_metrics(rom: ROM, ref: Reference) -> dict:
     """Relative H-infinity error over the sampled band and relative H2 error.
 
     Returns

@@ -14,13 +14,15 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from .errors import ModelError, SingularMatrixError
+from .errors import ModelError, SingularMatrixError, require
 from .model import StructuralModel
 from .solvers import fix_signs
 
 __all__ = [
     "Basis",
     "ReducedModel",
+    "StateSpaceROM",
+    "ROM",
     "congruence",
     "modal_damping",
     "modal_state_space",
@@ -153,11 +155,10 @@ class ReducedModel:
     n_full : int
         DOF of the full model.
     info : dict
-        Settings and timings.
-    ss : tuple of ndarray, optional
-        ``(A, B, C, D)`` of a ROM that exists only in first-order form (balanced
-        truncation); then ``Phi``, ``K_red``, ``M_red``, ``T`` are None and
-        `state_space` returns it.
+        Settings and timings (a ROM read from a file: ``info["settings"]``).
+    xi : float or ndarray
+        Default modal damping ratio(s) of `state_space` (a ROM read from a file: the
+        ``xi`` it was saved with).
     """
 
     method: str
@@ -174,13 +175,11 @@ class ReducedModel:
     labels: tuple[str, ...]
     n_full: int
     info: dict = field(default_factory=dict)
-    ss: tuple | None = None
+    xi: float | np.ndarray = 0.0
 
     @property
     def n_r(self) -> int:
-        """Reduced dimension N_r (half the number of states of a first-order ROM)."""
-        if self.ss is not None:
-            return self.ss[0].shape[0] // 2
+        """Reduced dimension N_r."""
         return self.omega2.size
 
     @property
@@ -200,13 +199,13 @@ class ReducedModel:
             raise ModelError("the model has no S1/S2, so the reduced model has no output")
         return self.S1_red @ self.Phi, self.S2_red @ self.Phi
 
-    def state_space(self, xi: float | np.ndarray = 0.0):
-        """First-order form of Eq. (18), ``x = [zeta; zeta']``.
+    def state_space(self, xi: float | np.ndarray | None = None):
+        """First-order form of Eq. (18), ``x = [zeta; zeta']`` (`modal_state_space`).
 
         Parameters
         ----------
-        xi : float or ndarray, shape (N_r,)
-            Modal damping ratio(s).
+        xi : float or ndarray, shape (N_r,), optional
+            Modal damping ratio(s) (default: the ROM's ``xi``).
 
         Returns
         -------
@@ -214,12 +213,10 @@ class ReducedModel:
             ``A = [[0, I], [-Omega*, -2 xi Omega*^(1/2) - Phi*' C* Phi*]]``,
             ``B = [0; Phi*'T'B0]``, ``C = [S1 T Phi*, S2 T Phi*]``, ``D = 0``, where
             ``C* = T'CT`` is the projected viscous damping of a model that has a C (zero
-            otherwise; the modal ratios ``xi`` add to it). A first-order ROM returns
-            its ``ss`` (its damping is built in; ``xi`` is then ignored).
+            otherwise; the modal ratios ``xi`` add to it, `modal_damping`).
         """
-        if self.ss is not None:
-            return self.ss
         C1, C2 = self.modal_outputs()
+        xi = self.xi if xi is None else xi
         return modal_state_space(
             self.omega2, self.modal_input(), C1, C2, xi, self.modal_viscous_damping()
         )
@@ -228,10 +225,9 @@ class ReducedModel:
         """``Phi*' T'CT Phi*``, the projected viscous damping in modal coordinates (or None)."""
         return None if self.C_red is None else self.Phi.T @ self.C_red @ self.Phi
 
-    def to_control(self, xi: float | np.ndarray = 0.0):
+    def to_control(self, xi: float | np.ndarray | None = None):
         """The state-space model of Eq. (18) as a python-control ``StateSpace``."""
-        import control
-
+        control = require("control", "control", "to_control()")
         return control.ss(*self.state_space(xi))
 
     def expand(self, eta: np.ndarray) -> np.ndarray:
@@ -239,6 +235,66 @@ class ReducedModel:
         if self.T is None:
             raise ModelError("this reduced model was built without keeping T")
         return self.T @ eta
+
+
+@dataclass(frozen=True, eq=False)
+class StateSpaceROM:
+    """A reduced model that exists only in first-order form (balanced truncation).
+
+    Attributes
+    ----------
+    method : str
+        Reduction method that made it.
+    A, B, C, D : ndarray
+        ``x' = A x + B u``, ``y = C x + D u``; the damping is built in.
+    omega2 : ndarray
+        ``|lambda|^2`` of its poles, one per complex pair, ascending (compared with
+        the ``omega^2`` of second-order models).
+    n_full : int
+        DOF of the full model.
+    info : dict
+        Settings and timings.
+    """
+
+    method: str
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    omega2: np.ndarray
+    n_full: int
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_states(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+    @property
+    def n_r(self) -> int:
+        """Size in second-order terms: half the number of states."""
+        return self.A.shape[0] // 2
+
+    @property
+    def freq_hz(self) -> np.ndarray:
+        """``|lambda| / 2 pi`` of its poles [Hz]."""
+        return np.sqrt(np.clip(self.omega2, 0, None)) / (2 * np.pi)
+
+    def state_space(self, xi: float | np.ndarray | None = None):
+        """``(A, B, C, D)``. ``xi`` is ignored: the damping is part of ``A``.
+
+        It is accepted so that every ROM answers the same call (`partcb.compare`).
+        """
+        return self.A, self.B, self.C, self.D
+
+    def to_control(self):
+        """The model as a python-control ``StateSpace``."""
+        control = require("control", "control", "to_control()")
+        return control.ss(self.A, self.B, self.C, self.D)
+
+
+#: Either kind of reduced model.
+ROM = ReducedModel | StateSpaceROM
 
 
 def project(

@@ -55,12 +55,11 @@ from .common import (
     stem,
 )
 from .formats import FORMATS, MODEL_EXTENSIONS, SINGLE_MATRIX, Format, read_file, writer
-from .rom import RomFile, load_rom, save_rom
+from .rom import load_rom, save_rom
 
 __all__ = [
     "ModelFileError",
     "MissingExtraError",
-    "RomFile",
     "Format",
     "FORMATS",
     "load_model",

@@ -1,112 +1,50 @@
-"""ROM files: `save_rom` writes a reduced model with its state space, `load_rom` reads it."""
+"""ROM files: `save_rom` writes a reduced model with its state space, `load_rom` reads it.
+
+One ROM type in memory and on disk: `load_rom` returns the `partcb.rom.ReducedModel`
+(second order) or `partcb.rom.StateSpaceROM` (first order) that was saved.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 
-from ..errors import ModelError, ModelFileError, require
+from ..errors import ModelError, ModelFileError
+from ..rom import ROM, ReducedModel, StateSpaceROM
+from ..solvers import fix_signs
 from .common import FORMAT_KEY, atomic, extension, jsonable
 from .formats import read_file
 from .mat import write_mat5
 from .npz import write_npz
 
-__all__ = ["ROM_FORMATS", "RomFile", "save_rom", "load_rom"]
+__all__ = ["ROM_FORMATS", "save_rom", "load_rom"]
 
 #: Formats a ROM file can have.
 ROM_FORMATS = ("npz", "mat")
 
 
 # ------------------------------------------------------------------------ ROM files
-@dataclass(frozen=True, eq=False)
-class RomFile:
-    """A reduced model read back from a file written by `save_rom`.
-
-    Attributes
-    ----------
-    K_red, M_red : ndarray, shape (N_r, N_r)
-        ``T'KT`` and ``T'MT`` (Eq. 14).
-    B_red : ndarray, shape (N_r, p) or None
-        ``T'B0``.
-    C_red : ndarray or None
-        ``T'CT`` where the model had a C.
-    S1_red, S2_red : ndarray, shape (q, N_r) or None
-        ``S1 T``, ``S2 T``.
-    Phi : ndarray, shape (N_r, N_r)
-        Reduced eigenvectors (Eq. 15).
-    T : ndarray, shape (N, N_r) or None
-        The basis, when it was saved.
-    eigenvalues : ndarray, shape (N_r,)
-        Reduced ``omega*^2``, ascending.
-    A, B, C, D : ndarray
-        The modal state-space of Eq. (18), with damping ``xi``.
-    retained : ndarray of int
-        Retained physical DOF of the full model.
-    retained_labels : tuple of str
-        Their labels (``"node:DIR"`` or the index).
-    xi : float or ndarray
-        Modal damping ratio(s) used in ``A``.
-    method : str
-        Reduction method.
-    n_full : int
-        DOF of the full model.
-    settings : dict
-        Settings recorded by the writer (from JSON).
-    """
-
-    K_red: np.ndarray
-    M_red: np.ndarray
-    B_red: np.ndarray | None
-    C_red: np.ndarray | None
-    S1_red: np.ndarray | None
-    S2_red: np.ndarray | None
-    Phi: np.ndarray | None
-    T: np.ndarray | None
-    eigenvalues: np.ndarray
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    retained: np.ndarray
-    retained_labels: tuple[str, ...]
-    xi: float | np.ndarray
-    method: str
-    n_full: int
-    settings: dict
-
-    @property
-    def n_r(self) -> int:
-        """Reduced dimension N_r."""
-        return self.eigenvalues.size
-
-    @property
-    def freq_hz(self) -> np.ndarray:
-        """Natural frequencies [Hz] of the reduced model (round-off negatives give 0)."""
-        return np.sqrt(np.clip(self.eigenvalues, 0, None)) / (2 * np.pi)
-
-    def to_control(self):
-        """The modal state-space ``(A, B, C, D)`` of Eq. (18) as a python-control ``StateSpace``."""
-        control = require("control", "control", "python-control state-space models")
-        return control.ss(self.A, self.B, self.C, self.D)
-
-
-# Fields of a ROM file: name -> kind ("matrix", "vector", "ivector", "labels", "str", "opt").
-_ROM_MATRICES = ("K_red", "M_red", "A", "B", "C", "D")
+# Matrices of every ROM file, of second-order ones, and optional ones.
+_SS_MATRICES = ("A", "B", "C", "D")
+_ROM_MATRICES = ("K_red", "M_red")
 _ROM_OPTIONAL = ("B_red", "C_red", "S1_red", "S2_red", "Phi", "T")
+
+# The "form" variable of a first-order ROM file (second-order files have none).
+_FIRST_ORDER = "first_order"
 
 
 def save_rom(
-    rom,
+    rom: ROM,
     path: str | os.PathLike,
     *,
-    xi: float | np.ndarray = 0.0,
+    xi: float | np.ndarray | None = None,
     include_T: bool = False,
     settings: dict | None = None,
 ) -> Path:
@@ -114,12 +52,13 @@ def save_rom(
 
     Parameters
     ----------
-    rom : ReducedModel
+    rom : ReducedModel or StateSpaceROM
         Result of `partcb.methods.reduce`.
     path : str or path-like
         ``.npz`` (no pickles; read back with `load_rom`) or ``.mat`` (MATLAB v5).
-    xi : float or ndarray, shape (N_r,)
-        Modal damping ratio(s) of the state-space ``A`` matrix.
+    xi : float or ndarray, shape (N_r,), optional
+        Modal damping ratio(s) of the state-space ``A`` matrix (default: ``rom.xi``;
+        not used for a first-order ROM, whose damping is in its ``A``).
     include_T : bool
         Also store the basis T (N x N_r, dense: it can be big).
     settings : dict, optional
@@ -136,7 +75,9 @@ def save_rom(
     (where the model has them), ``Phi`` and ``eigenvalues`` (Eq. 15, ascending), the
     modal state-space ``A, B, C, D`` of Eq. (18) (``B`` has no columns without B0, ``C``
     no rows without S1/S2), ``retained``, ``retained_labels``, ``xi``, ``method``,
-    ``n_full``, ``settings`` and, if asked, ``T``.
+    ``n_full``, ``settings`` and, if asked, ``T``. A first-order ROM stores ``A, B, C,
+    D``, ``eigenvalues`` (``|lambda|^2`` of its poles), ``method``, ``n_full``,
+    ``settings``, its ``info`` (JSON) and ``form = "first_order"``.
     """
     target = Path(path).expanduser()
     fmt = extension(target).lstrip(".")
@@ -145,12 +86,46 @@ def save_rom(
             f"{target}: cannot write format {fmt or '(no extension)'!r}; "
             f"expected one of {', '.join(ROM_FORMATS)}"
         )
-    if include_T and rom.T is None:
-        raise ModelError("include_T: this reduced model was built without keeping T (keep_T)")
     try:
         text = json.dumps(jsonable(settings or {}), sort_keys=True)
     except (TypeError, ValueError) as exc:
         raise ModelError(f"settings cannot be stored as JSON: {exc}") from None
+    if isinstance(rom, StateSpaceROM):
+        if include_T:
+            raise ModelError("include_T: a first-order ROM has no basis T")
+        variables = _first_order_variables(rom, text)
+    else:
+        variables = _second_order_variables(rom, text, rom.xi if xi is None else xi, include_T)
+    with atomic(target) as tmp:
+        if fmt == "npz":
+            write_npz(tmp, variables, "rom")
+        else:
+            variables["partcb_format"] = "rom"
+            write_mat5(tmp, variables)
+    return target
+
+
+def _first_order_variables(rom: StateSpaceROM, settings: str) -> dict[str, Any]:
+    return {
+        "A": rom.A,
+        "B": rom.B,
+        "C": rom.C,
+        "D": rom.D,
+        "eigenvalues": rom.omega2,
+        "method": str(rom.method),
+        "n_full": np.asarray(rom.n_full, dtype=np.int64),
+        "settings": settings,
+        "info": json.dumps(jsonable(rom.info), sort_keys=True),
+        "form": _FIRST_ORDER,
+    }
+
+
+def _second_order_variables(
+    rom: ReducedModel, settings: str, xi: float | np.ndarray, include_T: bool
+) -> dict[str, Any]:
+    if include_T and rom.T is None:
+        raise ModelError("include_T: this reduced model was built without keeping T (keep_T)")
+    text = settings
     n = rom.n_r
     # A model without B0 or sensors still has a state-space, with no inputs or outputs.
     full_io = rom
@@ -179,16 +154,10 @@ def save_rom(
         v = getattr(rom, key)
         if v is not None and (key != "T" or include_T):
             variables[key] = np.asarray(v)
-    with atomic(target) as tmp:
-        if fmt == "npz":
-            write_npz(tmp, variables, "rom")
-        else:
-            variables["partcb_format"] = "rom"
-            write_mat5(tmp, variables)
-    return target
+    return variables
 
 
-def load_rom(path: str | os.PathLike) -> RomFile:
+def load_rom(path: str | os.PathLike) -> ROM:
     """Read a reduced model written by `save_rom`.
 
     Parameters
@@ -198,7 +167,9 @@ def load_rom(path: str | os.PathLike) -> RomFile:
 
     Returns
     -------
-    RomFile
+    ReducedModel or StateSpaceROM
+        What was saved; ``info["settings"]`` holds the recorded settings, ``xi`` the
+        damping of the stored state space.
 
     Raises
     ------
@@ -214,7 +185,10 @@ def load_rom(path: str | os.PathLike) -> RomFile:
     if kind != "rom":
         what = "a partcb model file" if kind == "model" else "not a partcb ROM file"
         raise ModelFileError(f"{p}: is {what} (no ROM marker); use load_model for models")
-    required = (*_ROM_MATRICES, "eigenvalues", "retained", "n_full")
+    first = contents.get("form") == _FIRST_ORDER
+    required = (*_SS_MATRICES, "eigenvalues", "n_full")
+    if not first:
+        required += (*_ROM_MATRICES, "retained")
     missing = [k for k in required if k not in contents]
     if missing:
         raise ModelFileError(f"{p}: ROM file lacks {', '.join(missing)}")
@@ -232,25 +206,42 @@ def load_rom(path: str | os.PathLike) -> RomFile:
             raise ModelFileError(f"{p}: {key} must be numeric")
         return a.ravel().astype(dtype)
 
-    fields = {k: mat(k) for k in _ROM_MATRICES}
-    for k in _ROM_OPTIONAL:
-        fields[k] = mat(k) if k in contents else None
+    def text(key: str) -> dict:
+        raw = contents.get(key, "{}")
+        try:
+            out = json.loads(raw) if isinstance(raw, str) else {}
+        except json.JSONDecodeError as exc:
+            raise ModelFileError(f"{p}: {key} is not valid JSON ({exc})") from None
+        return out if isinstance(out, dict) else {}
+
+    A, B, C, D = (mat(k) for k in _SS_MATRICES)
     eig = vec("eigenvalues", float)
+    n_full = int(vec("n_full", np.int64)[0])
+    method = str(contents.get("method", ""))
     n = eig.size
-    A, B, C, D = (fields[k] for k in ("A", "B", "C", "D"))
+    ns = A.shape[0] if first else 2 * n  # states
     ok = (
-        A.shape == (2 * n, 2 * n)
-        and B.shape[0] == 2 * n
-        and C.shape[1] == 2 * n
+        A.shape == (ns, ns)
+        and B.shape[0] == ns
+        and C.shape[1] == ns
         and D.shape == (C.shape[0], B.shape[1])
-        and fields["K_red"].shape == (n, n)
-        and fields["M_red"].shape == (n, n)
     )
+    if not first:
+        fields = {k: mat(k) for k in _ROM_MATRICES}
+        ok = ok and fields["K_red"].shape == (n, n) and fields["M_red"].shape == (n, n)
     if not ok:
         raise ModelFileError(
             f"{p}: inconsistent ROM shapes (A {A.shape}, B {B.shape}, C {C.shape}, "
-            f"D {D.shape}, {n} eigenvalues)"
+            f"D {D.shape}, {eig.size} eigenvalues)"
         )
+    settings = text("settings")
+    if first:
+        info = {**text("info"), "settings": settings}
+        return StateSpaceROM(method, A, B, C, D, eig, n_full, info)
+    for k in _ROM_OPTIONAL:
+        fields[k] = mat(k) if k in contents else None
+    if fields["Phi"] is None:  # older files: the reduced eigenvectors are Eq. 15's
+        fields["Phi"] = fix_signs(sla.eigh(fields["K_red"], fields["M_red"])[1])
     xi = np.asarray(contents.get("xi", 0.0), dtype=float)
     xi_val: float | np.ndarray = float(xi.ravel()[0]) if xi.size == 1 else xi.ravel()
     labels = contents.get("retained_labels", [])
@@ -258,18 +249,13 @@ def load_rom(path: str | os.PathLike) -> RomFile:
     retained = vec("retained", np.int64)
     if len(labels) != retained.size:
         labels = [str(i) for i in retained]
-    settings_text = contents.get("settings", "{}")
-    try:
-        settings = json.loads(settings_text) if isinstance(settings_text, str) else {}
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(f"{p}: settings are not valid JSON ({exc})") from None
-    return RomFile(
-        **fields,
-        eigenvalues=eig,
+    return ReducedModel(
+        method=method,
+        omega2=eig,
         retained=retained,
-        retained_labels=tuple(labels),
+        labels=tuple(labels),
+        n_full=n_full,
+        info={"settings": settings},
         xi=xi_val,
-        method=str(contents.get("method", "")),
-        n_full=int(vec("n_full", np.int64)[0]),
-        settings=settings if isinstance(settings, dict) else {},
+        **fields,
     )

@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import ModelError
 from ..model import StructuralModel
 from ..partition import Partition
-from ..rom import ReducedModel, project
+from ..rom import ROM, project
 from .balanced import balanced_model
 from .budget import budgeted_basis
 from .modal import modal_basis, modal_static_basis
@@ -97,7 +97,7 @@ def reduce(
     executor: Executor | None = None,
     keep_T: bool = True,
     **options,
-) -> ReducedModel:
+) -> ROM:
     """Reduce a structural control model. One entry point for every method.
 
     Parameters
@@ -131,8 +131,10 @@ def reduce(
 
     Returns
     -------
-    ReducedModel
-        ``info["budget"]`` records the mode budget of the partitioned method.
+    ReducedModel or StateSpaceROM
+        A `partcb.rom.ReducedModel`; a `partcb.rom.StateSpaceROM` for a first-order
+        method (balanced truncation). ``info["budget"]`` records the mode budget of the
+        partitioned method.
     """
     m = get_method(method)
     if m.needs_partition and partition is None:

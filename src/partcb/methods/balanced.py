@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import ModelError, require
 from ..model import StructuralModel
 from ..partition import Partition
-from ..rom import ReducedModel
+from ..rom import StateSpaceROM
 from .modal import DEFAULT_XI, check_total, full_state_space
 
 __all__ = ["BALANCED_MAX_DOF", "balanced_model", "pole_omega2"]
@@ -48,7 +48,7 @@ def balanced_model(
     executor: Executor | None = None,
     xi: float | np.ndarray = DEFAULT_XI,
     order: int | None = None,
-) -> ReducedModel:
+) -> StateSpaceROM:
     """Balanced truncation of the first-order model (python-control ``balred``, slycot).
 
     The complete model is put in first-order modal form with modal damping ``xi``
@@ -73,12 +73,10 @@ def balanced_model(
 
     Returns
     -------
-    ReducedModel
-        With ``ss = (A, B, C, D)`` set and no second-order matrices (``Phi``,
-        ``K_red``, ``M_red``, ``T`` are None); ``omega2`` holds ``|lambda|^2`` of its
-        poles. ``info["hsv"]`` are the complete model's Hankel singular values and
-        ``info["order"]`` the order returned (slycot lowers it if the requested order
-        exceeds the minimal order).
+    StateSpaceROM
+        ``omega2`` holds ``|lambda|^2`` of its poles. ``info["hsv"]`` are the complete
+        model's Hankel singular values and ``info["order"]`` the order returned
+        (slycot lowers it if the requested order exceeds the minimal order).
     """
     control = require("control", "control", "balanced truncation")
 
@@ -114,20 +112,4 @@ def balanced_model(
         "times_s": {"full_modes": t1 - t0, "hsvd": t2 - t1, "balred": t3 - t2},
     }
     Dr = np.zeros((Cr.shape[0], Br.shape[1]))
-    return ReducedModel(
-        method="balanced",
-        omega2=pole_omega2(Ar),
-        Phi=None,
-        K_red=None,
-        M_red=None,
-        B_red=None,
-        S1_red=None,
-        S2_red=None,
-        C_red=None,
-        T=None,
-        retained=np.zeros(0, dtype=np.int64),
-        labels=(),
-        n_full=model.n_dof,
-        info=info,
-        ss=(Ar, Br, Cr, Dr),
-    )
+    return StateSpaceROM("balanced", Ar, Br, Cr, Dr, pole_omega2(Ar), model.n_dof, info)
