@@ -81,3 +81,11 @@ def test_partition_errors():
         Partition.from_sets([[0, 1], []], 2)
     with pytest.raises(ModelError, match="subdomain 1 is empty"):
         Partition(np.array([0, 0, 2]))
+
+
+@pytest.mark.parametrize("missing", ["K", "M"])
+def test_a_missing_matrix_is_a_model_error(missing):
+    mats = {"K": sp.identity(3, format="csr"), "M": sp.identity(3, format="csr")}
+    mats[missing] = None
+    with pytest.raises(ModelError, match=f"{missing}, the .* matrix, is required"):
+        StructuralModel(**mats)

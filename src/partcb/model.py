@@ -111,6 +111,9 @@ class StructuralModel:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        for name, what in (("K", "stiffness"), ("M", "mass")):
+            if getattr(self, name) is None:
+                raise ModelError(f"{name}, the {what} matrix, is required")
         K = _as_csr(self.K, "K")
         if K.shape[0] != K.shape[1]:
             raise ModelError(f"K must be square, got shape {K.shape}")
