@@ -30,7 +30,7 @@ from .errors import SingularMatrixError
 from .model import ModelError, StructuralModel
 from .response import ModalSystem, frf_full, frf_modal, mac
 from .rom import ReducedModel
-from .solvers import lowest_modes, mass_shift
+from .solvers import RIGID_RTOL, lowest_modes, mass_shift
 
 __all__ = [
     "FULL_EIG_MAX",
@@ -49,9 +49,6 @@ FULL_EIG_MAX = 200_000
 #: subspace MAC of a reduced mode sums its MAC over the cluster (repeated or nearly
 #: repeated frequencies make single-mode MAC arbitrary).
 CLUSTER_RTOL = 1e-2
-
-#: An eigenvalue ``omega^2`` below this fraction of the largest reduced one is rigid-body.
-RIGID_RTOL = 1e-8
 
 
 @dataclass(frozen=True, eq=False)
@@ -341,7 +338,7 @@ def check_rom(
     M_ = mac_diag = mac_sub = resid = None
     if T is None:
         notices.append(
-            "the ROM has no basis T (save it with --save-T): MAC and Ritz residuals skipped"
+            "the ROM has no basis T (save it with include_T): MAC and Ritz residuals skipped"
         )
     elif k:
         X = np.asarray(T) @ Phi[:, :k]

@@ -16,7 +16,7 @@ all modes, every mode damped by the same modal ratio ``xi``):
   ``max |y_ref|`` (and ``T_f`` for ``eps``);
 - actuator-to-sensor FRF on sampled frequencies: relative H-infinity error
   ``max_w sigma(H - H_ref) / max_w sigma(H_ref)`` and relative H2 error
-  ``||G - G_ref||_2 / ||G_ref||_2`` (python-control ``norm``; strictly proper, damped);
+  ``||G - G_ref||_2 / ||G_ref||_2`` (`partcb.metrics.h2_inner`; strictly proper, damped);
 - closed loop: an LQG controller designed on the ROM, closed on the complete model
   (`partcb.lqg.closed_loop_check`); spillover is judged on the full modes no ROM pole is matched
   to (the same `partcb.metrics.match_modes` rule);

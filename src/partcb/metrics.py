@@ -214,7 +214,7 @@ def reference(
             f"{model.n_dof} DOF is above the limit of {COMPARE_MAX_DOF}"
         )
     if model.B0 is None or model.S1 is None:
-        raise ModelError("compare needs actuators (B0 or --inputs) and sensors (S1/S2)")
+        raise ModelError("compare needs actuators (B0) and sensors (S1/S2)")
     (A, B, C, D), w2, Phi = full_state_space(model, xi)
     if w2[0] <= 1e-9 * w2[-1]:
         raise ModelError(

@@ -1,9 +1,9 @@
 """The paper's four experiments on its 84-DOF space truss, and their report.
 
-`run_experiments` computes every number of METHOD.md items 1-4; `run_paper` also
-writes ``results.json``, ``summary.md`` and the figures. Each paper claim is set
-beside our number with a verdict; claims that do not hold on the reconstructed
-truss are reported, not hidden.
+`run_experiments` computes every number of the four experiments (``docs/theory.md``,
+section 10); `run_paper` also writes ``results.json``, ``summary.md`` and the figures.
+Each paper claim is set beside our number with a verdict; claims that do not hold on
+the reconstructed truss are reported, not hidden.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def _time_grid(tf: float, omega2_max: float, per_period: int = 200) -> np.ndarra
 
 
 def run_experiments(**truss_options) -> dict:
-    """Run experiments 1-4 of the paper (METHOD.md) and return all numbers.
+    """Run experiments 1-4 of the paper (``docs/theory.md``, section 10) and return all numbers.
 
     Parameters
     ----------

@@ -160,7 +160,7 @@ def paper_truss(
     diagonals: str = "alternate",
     mass: Literal["lumped", "consistent"] = "lumped",
 ) -> PaperTruss:
-    """The 84-DOF space truss of Liu & Onoda, reconstructed (METHOD.md).
+    """The 84-DOF space truss of Liu & Onoda, reconstructed (``docs/theory.md``, section 10).
 
     Eight square cross-sections of four nodes along the vertical z axis, the root
     section (z = 0) clamped. Every free section has four edge battens and one
