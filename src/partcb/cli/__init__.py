@@ -1,0 +1,63 @@
+"""Command-line interface: ``partcb paper | reduce | check | compare``.
+
+Every subcommand is a thin layer over the library: parse arguments, call one
+function, print a table. Errors the user can fix (`PartcbError`, bad files) print one
+line and exit with status 2, never a traceback. The subcommands live in
+`partcb.cli.reduce` and `partcb.cli.commands` and register in `partcb.cli.common`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from ..errors import EXTRAS, PartcbError
+from . import commands, reduce  # noqa: F401  (importing registers the subcommands)
+from .common import COMMANDS
+
+__all__ = ["main", "build_parser"]
+
+
+# ---------------------------------------------------------------- entry point
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``partcb`` command."""
+    from ..version import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="partcb",
+        description="Partitioned Craig-Bampton model reduction for structural control "
+        "(Liu & Onoda).",
+    )
+    parser.add_argument("--version", action="version", version=f"partcb {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (help_, add) in COMMANDS.items():
+        sp_ = sub.add_parser(name, help=help_, description=help_)
+        sp_.set_defaults(_run=add(sp_))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``partcb`` command; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args._run(args) or 0)
+    except (PartcbError, OSError) as exc:
+        print(f"partcb {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:  # an optional extra is not installed
+        extra = EXTRAS.get((exc.name or "").split(".")[0], "all")
+        print(
+            f"partcb {args.command}: error: this needs the optional package {exc.name!r}: "
+            f"pip install 'partcb[{extra}]'",
+            file=sys.stderr,
+        )
+        return 2
+    except KeyboardInterrupt:
+        print("partcb: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

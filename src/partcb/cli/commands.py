@@ -1,0 +1,211 @@
+"""``partcb paper``, ``partcb check`` and ``partcb compare``: parse, call the library, print."""
+
+from __future__ import annotations
+
+import argparse
+
+from ..errors import ModelError
+from ..methods import METHOD_NAMES
+from ..solvers import SOLVER_NAMES
+from .common import cli_partition, command, load_cli_model, model_options, progress
+
+
+# --------------------------------------------------------------------------- paper
+@command("paper", "run the paper's four experiments on its 84-DOF space truss")
+def _paper(p: argparse.ArgumentParser):
+    p.add_argument("--out", default="partcb-paper", help="output folder (default: %(default)s)")
+    p.add_argument("--bay", type=float, default=1.0, help="bay length [m] (default: 1)")
+    p.add_argument("--width", type=float, default=1.0, help="section width [m] (default: 1)")
+    p.add_argument(
+        "--diagonals",
+        choices=["alternate", "same"],
+        default="alternate",
+        help="face-diagonal pattern (default: %(default)s)",
+    )
+    p.add_argument(
+        "--force-dir",
+        choices=["UX", "UY", "UZ"],
+        default="UX",
+        help="direction of the four tip forces (default: %(default)s)",
+    )
+    p.add_argument(
+        "--no-plots", action="store_true", help="skip the PNG figures (faster, no matplotlib)"
+    )
+    p.add_argument("--no-rivals", action="store_true", help="skip the rival methods in the summary")
+
+    def run(args: argparse.Namespace) -> int:
+        from ..paper import run_paper
+
+        geometry = {
+            "bay": args.bay,
+            "width": args.width,
+            "diagonals": args.diagonals,
+            "force_dir": args.force_dir,
+        }
+        defaults = {"bay": 1.0, "width": 1.0, "diagonals": "alternate", "force_dir": "UX"}
+        res = run_paper(
+            args.out,
+            plots=not args.no_plots,
+            rivals=not args.no_rivals,
+            **{k: v for k, v in geometry.items() if v != defaults[k]},
+        )
+        print(res["summary_table"])
+        if "rivals_skipped" in res:
+            print(f"\n{res['rivals_skipped']}")
+        if "rivals_table" in res:
+            print("\nRival reductions at equal size (partcb compare paper):\n")
+            print(res["rivals_table"])
+        figs = ", ".join(res["figures"])
+        print(f"\nwrote {args.out}/: results.json, summary.md" + (f", {figs}" if figs else ""))
+        return 0
+
+    return run
+
+
+# --------------------------------------------------------------------------- check
+@command("check", "evidence report of an existing ROM against its full model")
+def _check(p: argparse.ArgumentParser):
+    p.add_argument("--rom", required=True, metavar="FILE", help="ROM file written by reduce")
+    model_options(p)
+    p.add_argument("--k", type=int, default=10, help="modes to compare (default 10)")
+    p.add_argument("--n-freq", type=int, default=200, help="FRF samples (default 200)")
+    p.add_argument("--band-hz", metavar="LO,HI", help="FRF band [Hz] (default 0-1.5 f_k)")
+    p.add_argument("--no-full", action="store_true", help="skip the full eigen-solve")
+    p.add_argument("--solver", choices=SOLVER_NAMES, default="auto")
+    p.add_argument("--out", metavar="DIR", help="write check.md/json and PNG plots here")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+
+    def run(args: argparse.Namespace) -> int:
+        from ..check import check_rom
+        from ..io import load_rom
+        from ..report import write_check
+
+        band = None
+        if args.band_hz:
+            try:
+                lo, hi = (float(v) for v in args.band_hz.split(","))
+            except ValueError:
+                raise ModelError(f"--band-hz takes LO,HI in Hz, got {args.band_hz!r}") from None
+            band = (lo, hi)
+        rom = load_rom(args.rom)
+        model = load_cli_model(args)
+        rep = check_rom(
+            model,
+            rom,
+            k=args.k,
+            n_freq=args.n_freq,
+            band_hz=band,
+            full=not args.no_full,
+            solver=args.solver,
+            progress=progress(args),
+        )
+        print(rep.to_markdown())
+        if args.out:
+            files = write_check(rep, args.out, plots=not args.no_plots)
+            print(f"wrote {', '.join(str(f) for f in files)}")
+        return 0
+
+    return run
+
+
+# ------------------------------------------------------------------------- compare
+@command("compare", "rival reductions side by side at equal size, with a closed-loop check")
+def _compare(p: argparse.ArgumentParser):
+    p.epilog = (
+        "'partcb compare paper' runs the paper's truss. On your model, --sizes are reduced "
+        "sizes N_r in DOF (balanced truncation keeps 2 N_r states); a method that has no "
+        "model of a size (Guyan off N_r = retained DOF, Craig-Bampton below interface + "
+        "retained) is left out. Without --inputs/--sensors the retained DOF are unit force "
+        "inputs and displacement outputs."
+    )
+    p.add_argument("source", nargs="?", choices=["paper"], help="'paper': the paper's truss")
+    model_options(p)
+    g = p.add_argument_group("comparison")
+    g.add_argument("--sizes", metavar="N,N,..", help="reduced sizes (paper default 4,10,34)")
+    g.add_argument(
+        "--methods",
+        default=",".join(METHOD_NAMES),
+        metavar="M,M,..",
+        help="methods to run (default all)",
+    )
+    g.add_argument("--retain", metavar="DOFS", default="", help="retained DOF (as in reduce)")
+    part = g.add_mutually_exclusive_group()
+    part.add_argument(
+        "--subdomains", type=int, default=2, metavar="N", help="METIS subdomains (default 2)"
+    )
+    part.add_argument("--partition", metavar="FILE", help="partition file (node/DOF -> subdomain)")
+    g.add_argument("--seed", type=int, default=0, help="METIS seed (default 0)")
+    g.add_argument(
+        "--xi", type=float, default=0.005, help="modal damping of every mode (default 0.005)"
+    )
+    g.add_argument("--k", type=int, default=10, help="lowest modes compared (default 10)")
+    g.add_argument("--tf", type=float, metavar="S", help="response window [s]")
+    g.add_argument("--q-y", type=float, default=10.0, help="LQG output weight (default 10)")
+    g.add_argument("--solver", choices=SOLVER_NAMES, default="auto")
+    p.add_argument("--out", default="partcb-compare", metavar="DIR", help="output folder")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bars")
+
+    def run(args: argparse.Namespace) -> int:
+        from ..compare import (
+            CompareSettings,
+            LQGWeights,
+            compare_model,
+            compare_paper,
+        )
+        from ..model import retained_dofs
+        from ..report import write_outputs
+
+        if args.source == "paper" and (args.model or args.stiffness or args.mass):
+            raise ModelError("give either 'paper' or a model (--model / --stiffness --mass)")
+        sizes = args.sizes or ("4,10,34" if args.source == "paper" else None)
+        if sizes is None:
+            raise ModelError("give --sizes N,N,... (reduced sizes in DOF)")
+        try:
+            sizes = [int(v) for v in sizes.split(",") if v.strip()]
+        except ValueError:
+            raise ModelError(f"--sizes takes integers such as 4,10,34, got {sizes!r}") from None
+        methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+        settings = CompareSettings(
+            xi=args.xi,
+            k_eig=args.k,
+            t_final=args.tf if args.tf is not None or args.source != "paper" else 0.1,
+            weights=LQGWeights(q_y=args.q_y),
+        )
+        if args.source == "paper":
+            res = compare_paper(
+                sizes,
+                out=None,
+                plots=False,
+                settings=settings,
+                solver=args.solver,
+                methods=methods,
+            )
+        else:
+            from ..check import default_io
+
+            model = load_cli_model(args)
+            retained = retained_dofs(model, args.retain)
+            if retained.size == 0:
+                raise ModelError("nothing to retain: give --retain DOFS or --inputs B0")
+            model = default_io(model, retained)
+            partition = cli_partition(args, model)
+            res = compare_model(
+                model,
+                sizes,
+                partition=partition,
+                retained=retained,
+                methods=methods,
+                settings=settings,
+                solver=args.solver,
+                progress=progress(args),
+            )
+        files = write_outputs(res, args.out, plots=not args.no_plots)
+        print(res["table"])
+        for s in res["skipped"]:
+            print(f"  (no {s['method']} at N_r = {s['size']}: {s['reason']})")
+        print(f"\nwrote {args.out}/ ({', '.join(files)})")
+        return 0
+
+    return run

@@ -1,0 +1,118 @@
+"""What every subcommand shares: the registry, model options, progress bars, messages."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+from ..errors import ModelError
+
+__all__ = [
+    "COMMANDS",
+    "command",
+    "model_options",
+    "load_cli_model",
+    "progress",
+    "Stages",
+    "say",
+    "executor",
+    "cli_partition",
+]
+
+
+# Subcommands register here: name -> (add-arguments function, run function).
+COMMANDS: dict[str, tuple[Callable, Callable]] = {}
+
+
+def command(name: str, help: str):
+    """Register a subcommand whose ``add(parser)`` defines its options."""
+
+    def deco(add: Callable[[argparse.ArgumentParser], Callable[[argparse.Namespace], int]]):
+        COMMANDS[name] = (help, add)
+        return add
+
+    return deco
+
+
+# -------------------------------------------------------------------------- reduce
+def model_options(p: argparse.ArgumentParser) -> None:
+    """The options that name a model file or single-matrix files."""
+    g = p.add_argument_group("model (a model file, or single-matrix files)")
+    g.add_argument("--model", metavar="FILE", help="model file (.npz, .mat, .op4, .full)")
+    g.add_argument("--stiffness", "-K", metavar="FILE", help="stiffness matrix K (e.g. K.mtx)")
+    g.add_argument("--mass", "-M", metavar="FILE", help="mass matrix M (e.g. M.mtx)")
+    g.add_argument("--damping", metavar="FILE", help="viscous damping matrix C (optional)")
+    g.add_argument("--inputs", metavar="FILE", help="input matrix B0, N x p (optional)")
+    g.add_argument("--sensors", metavar="FILE", help="displacement sensor matrix S1, q x N")
+
+
+def load_cli_model(args: argparse.Namespace):
+    """The model of ``--model`` or ``--stiffness``/``--mass``/... files."""
+    from ..io import load_model
+
+    if args.model is None and (args.stiffness is None or args.mass is None):
+        raise ModelError("give --model FILE, or both --stiffness K.mtx and --mass M.mtx")
+    return load_model(
+        args.model,
+        stiffness=args.stiffness,
+        mass=args.mass,
+        damping=args.damping,
+        inputs=args.inputs,
+        sensors=args.sensors,
+    )
+
+
+def progress(args: argparse.Namespace):
+    """A tqdm wrapper on stderr (off with --quiet or when stderr is not a terminal)."""
+    if getattr(args, "quiet", False):
+        return None
+    import functools
+
+    from tqdm import tqdm
+
+    return functools.partial(tqdm, file=sys.stderr, disable=None, leave=False)
+
+
+class Stages:
+    """A progress bar over the stages of a command (which one is running, how long)."""
+
+    def __init__(self, args: argparse.Namespace, names: Sequence[str]) -> None:
+        wrap = progress(args)
+        self.names, self.i = list(names), 0
+        self.bar = None if wrap is None else wrap(total=len(names), desc=names[0], unit="stage")
+
+    def next(self) -> None:
+        """Mark the current stage done."""
+        if self.bar is not None:
+            self.i += 1
+            self.bar.update(1)
+            if self.i < len(self.names):
+                self.bar.set_description(self.names[self.i])
+
+    def close(self) -> None:
+        """Remove the bar (safe to call once the work is done or failed)."""
+        if self.bar is not None:
+            self.bar.close()
+
+
+def say(args: argparse.Namespace, text: str) -> None:
+    """Print ``text`` unless ``--quiet``."""
+    if not getattr(args, "quiet", False):
+        print(text)
+
+
+def executor(args: argparse.Namespace):
+    """The executor of ``--jobs`` / ``--dask`` (a context manager)."""
+    from ..parallel import make_executor
+
+    return make_executor(jobs=args.jobs, dask=args.dask)
+
+
+def cli_partition(args: argparse.Namespace, model):
+    """The partition of ``--partition FILE`` or of METIS with ``--subdomains N``."""
+    from ..partition import metis_partition, read_partition_file
+
+    if args.partition:
+        return read_partition_file(args.partition, model)
+    return metis_partition(model, args.subdomains, seed=args.seed)

@@ -1,0 +1,308 @@
+"""``partcb reduce``: parse, call `partcb.reduce`, save the ROM, print the report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import ModelError
+from ..solvers import SOLVER_NAMES
+from .common import (
+    Stages,
+    cli_partition,
+    command,
+    executor,
+    load_cli_model,
+    model_options,
+    progress,
+    say,
+)
+
+__all__ = [
+    "parse_modes",
+    "parse_xi",
+]
+
+
+def parse_modes(text: str) -> int | list[int]:
+    """``--modes 40`` (a total) or ``10,20,...`` (one count per subdomain)."""
+    import numpy as np
+
+    try:
+        modes = [int(v) for v in text.split(",") if v.strip()] if "," in text else int(text)
+    except ValueError:
+        modes = None
+    if modes is None or min(np.atleast_1d(modes)) < 0:
+        raise ModelError(
+            f"--modes takes a total (40) or one count per subdomain (10,20,...), each >= 0, "
+            f"got {text!r}"
+        )
+    return modes
+
+
+def parse_xi(text: str, n_r: int):
+    """``--xi 0.02`` for every mode, or ``0.01,0.02,...``: the lowest modes, the last repeated."""
+    import numpy as np
+
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ModelError(
+            f"--xi takes damping ratios such as 0.02 or 0.01,0.02; got {text!r}"
+        ) from None
+    if not vals or any(not (0 <= v < 1) for v in vals):
+        raise ModelError(f"--xi: damping ratios must lie in [0, 1), got {text!r}")
+    if len(vals) == 1:
+        return vals[0]
+    xi = np.full(n_r, vals[-1])
+    xi[: min(len(vals), n_r)] = vals[:n_r]
+    return xi
+
+
+def check_out_path(path: str) -> None:
+    import os
+
+    if not path.lower().endswith((".npz", ".mat")):
+        raise ModelError(f"--out {path}: the ROM file must end in .npz or .mat")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ModelError(f"--out {path}: no such folder {folder}")
+
+
+def peak_rss_mb() -> float:
+    import resource
+
+    # ru_maxrss is in kilobytes on Linux (bytes on macOS)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024**2 if sys.platform == "darwin" else 1024)
+
+
+def freqs(freq_hz, n: int = 8) -> str:
+    return ", ".join(f"{f:.4g}" for f in freq_hz[:n]) + (" ..." if len(freq_hz) > n else "")
+
+
+@command("reduce", "reduce a structural model (K, M files) to a control-ready ROM")
+def _reduce(p: argparse.ArgumentParser):
+    p.epilog = (
+        "Without --inputs the retained DOF act as unit force inputs (B0 = columns of the "
+        "identity at the retained DOF) and, without --sensors, as displacement outputs "
+        "(S1 = B0'), so the state-space is never empty."
+    )
+    model_options(p)
+    g = p.add_argument_group("reduction")
+    g.add_argument(
+        "--retain",
+        metavar="DOFS",
+        default="",
+        help="retained DOF by index or node:direction label, e.g. 12,40,1203:UY (added to "
+        "the DOF of B0/S1)",
+    )
+    part = g.add_mutually_exclusive_group()
+    part.add_argument(
+        "--subdomains", type=int, default=1, metavar="N", help="METIS subdomains (default 1)"
+    )
+    part.add_argument("--partition", metavar="FILE", help="partition file (node/DOF -> subdomain)")
+    g.add_argument("--seed", type=int, default=0, help="METIS seed (default 0)")
+    budget = g.add_mutually_exclusive_group(required=True)
+    budget.add_argument(
+        "--modes",
+        metavar="N|N1,N2,..",
+        help="fixed-interface modes: a total spread over the subdomains by frequency "
+        "(lowest first), or one count per subdomain",
+    )
+    budget.add_argument(
+        "--fmax-hz",
+        type=float,
+        metavar="F",
+        help="keep every fixed-interface mode below FACTOR x F Hz",
+    )
+    g.add_argument(
+        "--fmax-factor", type=float, default=None, metavar="FACTOR", help="(default 1.5)"
+    )
+    g.add_argument("--max-modes", type=int, metavar="N", help="cap on the total with --fmax-hz")
+    g.add_argument(
+        "--free-free",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="handle a singular K_oo (free-free structure) by a mass-shifted factorization "
+        "(default); --no-free-free makes it an error",
+    )
+    g.add_argument(
+        "--solver",
+        choices=SOLVER_NAMES,
+        default="auto",
+        help="sparse factorization back end (default auto)",
+    )
+    g.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel workers")
+    g.add_argument("--dask", metavar="ADDR", help="Dask scheduler address")
+    o = p.add_argument_group("output")
+    o.add_argument("--out", required=True, metavar="FILE", help="ROM file, .npz or .mat")
+    o.add_argument(
+        "--xi",
+        default="0",
+        metavar="XI",
+        help="modal damping ratio(s) of the state-space "
+        "A (0.02, or 0.01,0.02,... for the lowest modes, the last repeated)",
+    )
+    o.add_argument("--save-T", action="store_true", help="store the basis T (N x N_r, dense)")
+    o.add_argument("--check", action="store_true", help="also write the evidence report")
+    o.add_argument(
+        "--check-out",
+        metavar="DIR",
+        help="folder of the report (default: OUT without extension + '-check')",
+    )
+    o.add_argument("--quiet", "-q", action="store_true", help="no report, no progress bars")
+
+    def run(args: argparse.Namespace) -> int:
+        check_out_path(args.out)
+        parse_xi(args.xi, 1)  # bad values fail before any work
+        if args.modes is not None:
+            parse_modes(args.modes)
+        if args.max_modes is not None and args.fmax_hz is None:
+            raise ModelError("--max-modes goes with --fmax-hz")
+        if args.fmax_factor is not None and args.fmax_hz is None:
+            raise ModelError("--fmax-factor goes with --fmax-hz")
+        if args.fmax_hz is not None and not args.fmax_hz > 0:
+            raise ModelError(f"--fmax-hz must be positive, got {args.fmax_hz}")
+        if args.jobs < 1:
+            raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
+        stages = Stages(args, ["load", "partition", "reduce", "save"])
+        try:
+            model, rom, times = _reduce_run(args, stages)
+        finally:
+            stages.close()
+        _report(args, model, rom, times)
+        return 0
+
+    def _reduce_run(args: argparse.Namespace, stages: Stages):
+        import time
+
+        import numpy as np
+
+        from ..check import default_io
+        from ..io import save_rom
+        from ..methods import reduce
+        from ..methods.budget import format_budget
+        from ..model import retained_dofs
+        from ..partition import format_partition_report, partition_report
+
+        times: dict[str, float] = {}
+        tic = time.perf_counter()
+        model = load_cli_model(args)
+        times["load"] = time.perf_counter() - tic
+        stages.next()
+        given_io = (model.B0 is not None, model.S1 is not None)
+        retained = retained_dofs(model, args.retain)
+        if retained.size == 0:
+            raise ModelError("nothing to retain: give --retain DOFS or --inputs B0")
+        model = default_io(model, retained)
+        say(
+            args,
+            f"model {model.name}: {model.n_dof} DOF, {model.n_inputs} inputs"
+            + ("" if given_io[0] else " (unit forces at the retained DOF)")
+            + f", {model.n_outputs} outputs"
+            + ("" if given_io[1] else " (displacements of the retained DOF)"),
+        )
+        labels = model.labels
+        say(
+            args,
+            f"retained: {retained.size} DOF ({', '.join(labels[i] for i in retained[:12])}"
+            + (" ...)" if retained.size > 12 else ")"),
+        )
+
+        t0 = time.perf_counter()
+        partition = cli_partition(args, model)
+        times["partition"] = time.perf_counter() - t0
+        stages.next()
+        prep = partition_report(partition, model)
+        say(args, format_partition_report(prep))
+
+        if args.fmax_hz is not None:
+            budget_kw = {
+                "fmax_hz": args.fmax_hz,
+                "fmax_factor": args.fmax_factor,
+                "max_modes": args.max_modes,
+            }
+        else:
+            budget_kw = {"n_modes": parse_modes(args.modes)}
+        with executor(args) as ex:
+            t0 = time.perf_counter()
+            rom = reduce(
+                model,
+                partition=partition,
+                retained=retained,
+                solver=args.solver,
+                free_free="auto" if args.free_free else "error",
+                executor=ex,
+                progress=progress(args),
+                **budget_kw,
+            )
+            times["reduce"] = time.perf_counter() - t0
+            stages.next()
+        info = rom.info
+        budget = info["budget"]
+        say(args, format_budget(budget))
+        xi = parse_xi(args.xi, rom.n_r)
+        times.update({k: v for k, v in info["times_s"].items() if k != "total"})
+        settings = {
+            "command": "reduce",
+            "files": {
+                k: getattr(args, k)
+                for k in ("model", "stiffness", "mass", "damping", "inputs", "sensors")
+                if getattr(args, k)
+            },
+            "retained": retained.tolist(),
+            "default_inputs": not given_io[0],
+            "default_outputs": not given_io[1],
+            "partition": prep,
+            "budget": budget,
+            "xi": np.asarray(xi).tolist(),
+            "solver": info.get("solver"),
+            "free_free": "auto" if args.free_free else "error",
+            "n_rigid_null": info.get("n_rigid_null", 0),
+            "n_dropped_rigid": info.get("n_dropped_rigid", 0),
+            "shift": info.get("shift", 0.0),
+            "times_s": times,
+        }
+        t0 = time.perf_counter()
+        save_rom(rom, args.out, xi=xi, include_T=args.save_T, settings=settings)
+        times["save"] = time.perf_counter() - t0
+        stages.next()
+        return model, rom, times
+
+    def _report(args: argparse.Namespace, model, rom, times: dict) -> None:
+        import os
+
+        import numpy as np
+
+        from ..check import check_rom
+        from ..report import write_check
+        from ..solvers import is_rigid
+
+        info = rom.info
+        if info.get("n_rigid_null"):
+            say(
+                args,
+                f"free-free: K_oo is singular; mass-shifted factorization (alpha = "
+                f"{-info['shift']:.3g}), {info['n_rigid_null']} rigid-body vectors added to T",
+            )
+        n_rig = int(np.sum(is_rigid(rom.omega2)))
+        say(
+            args,
+            f"ROM: N_r = {rom.n_r} ({info['budget']['total'] - info.get('n_dropped_rigid', 0)} "
+            f"modes + {rom.retained.size} retained"
+            + (f" + {info['n_rigid_null']} rigid" if info.get("n_rigid_null") else "")
+            + f"), {n_rig} rigid-body modes",
+        )
+        say(args, f"lowest reduced frequencies [Hz]: {freqs(rom.freq_hz)}")
+        say(args, "timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in times.items()))
+        say(args, f"peak memory: {peak_rss_mb():.0f} MB (this process; workers apart)")
+        say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
+        if args.check:
+            out_dir = args.check_out or os.path.splitext(args.out)[0] + "-check"
+            rep = check_rom(model, rom, solver=args.solver, progress=progress(args))
+            write_check(rep, out_dir)
+            say(args, "\n" + rep.to_markdown())
+            say(args, f"wrote {out_dir}/ (check.md, check.json, frf.png, mac.png)")
+
+    return run
