@@ -16,7 +16,7 @@ all modes, every mode damped by the same modal ratio ``xi``):
   ``max |y_ref|`` (and ``T_f`` for ``eps``);
 - actuator-to-sensor FRF on sampled frequencies: relative H-infinity error
   ``max_w sigma(H - H_ref) / max_w sigma(H_ref)`` and relative H2 error
-  ``||G - G_ref||_2 / ||G_ref||_2`` (python-control ``norm``; strictly proper, damped);
+  ``||G - G_ref||_2 / ||G_ref||_2`` (`partcb.metrics.h2_inner`; strictly proper, damped);
 - closed loop: an LQG controller designed on the ROM, closed on the complete model
   (`partcb.lqg.closed_loop_check`); spillover is judged on the full modes no ROM pole is matched
   to (the same `partcb.metrics.match_modes` rule);
@@ -58,7 +58,7 @@ from .metrics import (
 from .model import StructuralModel, retained_dofs
 from .partition import Partition
 from .report import runs_table, write_outputs
-from .rom import ReducedModel
+from .rom import ROM
 from .solvers import factorize
 
 __all__ = [
@@ -83,7 +83,7 @@ FULL_DESIGN_MAX_DOF = 500
 # ------------------------------------------------------------------- one run
 def evaluate(
     model: StructuralModel,
-    rom: ReducedModel,
+    rom: ROM,
     ref: Reference,
     *,
     k_eig: int = 10,
@@ -185,7 +185,7 @@ def method_options(
     raise ModelError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
 
 
-def _timed_reduce(model, method, xi, solver, options) -> tuple[ReducedModel, float, float]:
+def _timed_reduce(model, method, xi, solver, options) -> tuple[ROM, float, float]:
     opts = dict(options, solver=solver)
     if method == "balanced":
         opts["xi"] = xi
@@ -315,7 +315,7 @@ def compare_model(
         poles = r.pop("_poles")
         r = {"method": method, **r, "build_s": build_s, "peak_mb": peak_mb}
         if method == "balanced":
-            r["states"] = int(rom.ss[0].shape[0])
+            r["states"] = int(rom.n_states)
             r["hsv_discarded_sum"] = rom.info["hsv_discarded_sum"]
         if method in ("partitioned", "craig_bampton"):
             r["n_modes"] = rom.info["n_modes"]
