@@ -29,14 +29,15 @@ def _ref_floor(model, w, V):
     return 16 * EPS * np.einsum("ij,ij->j", Va, abs(model.K) @ Va) / np.maximum(np.abs(w), 1e-300)
 
 
-def _bounds(basis):
-    c = basis.info["certificate"]
+def _bounds(rom):
+    c = rom.info["certificate"]
+    assert np.array_equal(rom.error_bound, c["error_bound"])
     return np.array(c["error_bound"]), np.array(c["linear_bound"]), np.array(c["lower"])
 
 
 def _check_bounds(model, basis, rom, w, V, *, n_check=None):
     """Per-index bounds hold below the Sturm shift that passes; nearest-eigenvalue always."""
-    eb, lin, lower = _bounds(basis)
+    eb, lin, lower = _bounds(rom)
     th = rom.omega2
     floor = _ref_floor(model, w, V)
     # linear bound: an exact eigenvalue within it of every Ritz value, no index argument
@@ -67,7 +68,7 @@ def test_truss_plain_and_refined_bounds_hold():
         res = _check_bounds(model, basis, rom, w, V, n_check=10)
         assert res.passed  # the lowest 10 are all there, even in the paper's basis
     # the refined bounds are tight enough to be useful (and still above the truth)
-    eb, _, _ = _bounds(basis)
+    eb, _, _ = _bounds(rom)
     assert eb[:10].max() < 1e-9
 
 
@@ -125,7 +126,7 @@ def test_free_free_rigid_modes_bounded_absolutely():
         model, part, [10, 10], retained=np.array([lab["0:UX"], lab["1:UY"]]), tol=1e-8
     )
     rom = project(model, basis, method="partitioned")
-    eb, lin, _ = _bounds(basis)
+    eb, lin, _ = _bounds(rom)
     assert np.all(np.isfinite(eb[:12]))
     assert eb[:6].max() < 1e-8  # rigid: |omega^2| / omega^2_max, exactly zero modes
     el = slice(6, 12)

@@ -83,7 +83,8 @@ def test_tol_none_is_the_paper_basis(truss):
     b = partitioned_basis(pt.model, part, [10, 20], tol=None)
     c = partitioned_basis(pt.model, part, [10, 20], tol=0)
     assert np.array_equal(a.T, b.T) and np.array_equal(a.T, c.T)
-    assert "refine" not in b.info and "certificate" in b.info
+    assert "refine" not in b.info and b.certifier is not None
+    assert project(pt.model, b, method="p").error_bound.shape == (34,)
 
 
 def test_unconverged_is_reported(truss):
@@ -125,4 +126,5 @@ def test_parallel_equals_serial(truss):
     with make_executor(jobs=2) as ex:
         b = partitioned_basis(pt.model, part, [10, 20], tol=1e-8, executor=ex)
     assert np.array_equal(a.T, b.T)
-    assert a.info["certificate"] == b.info["certificate"]
+    ra, rb = project(pt.model, a, method="p"), project(pt.model, b, method="p")
+    assert np.array_equal(ra.error_bound, rb.error_bound)

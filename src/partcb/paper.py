@@ -120,7 +120,7 @@ def run_experiments(**truss_options) -> dict:
         "steps": rom_r.info["refine"]["steps"],
         "n_target": rom_r.info["refine"]["n_target"],
         "relerr_lowest10": ((w_r[:n_lo] - w_full[:n_lo]) / w_full[:n_lo]).tolist(),
-        "bound_lowest10": rom_r.info["certificate"]["error_bound"][:n_lo],
+        "bound_lowest10": rom_r.error_bound[:n_lo].tolist(),
         "eps_srm34r": cumulative_error(t, y_srm34r, ref),
         "maxerr_srm34r": max_error(y_srm34r, ref),
     }

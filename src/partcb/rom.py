@@ -8,6 +8,7 @@ matrices), whose `ReducedModel.state_space` is the first-order form of Eq. (18).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -109,11 +110,17 @@ class Basis:
         Retained physical DOF.
     info : dict
         Settings, sizes and timings (JSON-serialisable).
+    certifier : callable, optional
+        ``certifier(omega2, X)`` -> dict of certified bounds of the Ritz pairs
+        (`partcb.certify.ritz_bounds`), called by `project` on the reduced eigenpairs.
     """
 
     T: np.ndarray
     retained: np.ndarray
     info: dict = field(default_factory=dict)
+    certifier: Callable[[np.ndarray, np.ndarray], dict] | None = field(
+        default=None, repr=False, compare=False
+    )
 
 
 def congruence(A: sp.spmatrix, T: np.ndarray, block: int = 16384) -> np.ndarray:
@@ -159,6 +166,11 @@ class ReducedModel:
     xi : float or ndarray
         Default modal damping ratio(s) of `state_space` (a ROM read from a file: the
         ``xi`` it was saved with).
+    error_bound : ndarray, shape (N_r,) or None
+        Certified bound of the relative eigenvalue error ``(omega*^2_j - omega^2_j) /
+        omega^2_j`` of every reduced eigenvalue, same order as ``omega2``
+        (`partcb.certify`; for rigid-body modes the absolute error over the largest
+        ``omega*^2``). Per index once a Sturm count has shown that no mode is missing.
     """
 
     method: str
@@ -176,6 +188,7 @@ class ReducedModel:
     n_full: int
     info: dict = field(default_factory=dict)
     xi: float | np.ndarray = 0.0
+    error_bound: np.ndarray | None = None
 
     @property
     def n_r(self) -> int:
@@ -340,6 +353,16 @@ def project(
     info = dict(basis.info)
     times = dict(info.get("times_s", {}))
     times.update(project=t1 - t0, reduced_eig=t2 - t1)
+    error_bound = None
+    if basis.certifier is not None:
+        b = basis.certifier(w, T @ Phi)
+        error_bound = b["error_bound"]
+        info["certificate"] = {
+            "error_bound": b["error_bound"].tolist(),
+            "linear_bound": b["linear_bound"].tolist(),
+            "lower": b["lower"].tolist(),
+        }
+        times["certify"] = time.perf_counter() - t2
     info["times_s"] = times
     labels = model.labels
     return ReducedModel(
@@ -357,4 +380,5 @@ def project(
         labels=tuple(labels[i] for i in basis.retained),
         n_full=model.n_dof,
         info=info,
+        error_bound=error_bound,
     )

@@ -75,7 +75,9 @@ def save_rom(
     (where the model has them), ``Phi`` and ``eigenvalues`` (Eq. 15, ascending), the
     modal state-space ``A, B, C, D`` of Eq. (18) (``B`` has no columns without B0, ``C``
     no rows without S1/S2), ``retained``, ``retained_labels``, ``xi``, ``method``,
-    ``n_full``, ``settings`` and, if asked, ``T``. A first-order ROM stores ``A, B, C,
+    ``n_full``, ``settings``, ``error_bound`` (the certified relative eigenvalue error
+    of every reduced eigenvalue, same order as ``eigenvalues``, where it was computed)
+    and, if asked, ``T``. A first-order ROM stores ``A, B, C,
     D``, ``eigenvalues`` (``|lambda|^2`` of its poles), ``method``, ``n_full``,
     ``settings``, its ``info`` (JSON) and ``form = "first_order"``.
     """
@@ -154,6 +156,8 @@ def _second_order_variables(
         v = getattr(rom, key)
         if v is not None and (key != "T" or include_T):
             variables[key] = np.asarray(v)
+    if rom.error_bound is not None:
+        variables["error_bound"] = np.asarray(rom.error_bound, dtype=float)
     return variables
 
 
@@ -249,6 +253,11 @@ def load_rom(path: str | os.PathLike) -> ROM:
     retained = vec("retained", np.int64)
     if len(labels) != retained.size:
         labels = [str(i) for i in retained]
+    bound = vec("error_bound", float) if "error_bound" in contents else None
+    if bound is not None and bound.size != eig.size:
+        raise ModelFileError(
+            f"{path}: error_bound has {bound.size} entries for {eig.size} eigenvalues"
+        )
     return ReducedModel(
         method=method,
         omega2=eig,
@@ -257,5 +266,6 @@ def load_rom(path: str | os.PathLike) -> ROM:
         n_full=n_full,
         info={"settings": settings},
         xi=xi_val,
+        error_bound=bound,
         **fields,
     )

@@ -29,6 +29,7 @@ one block solve with one factorization of ``K_oo`` gives T in every case; neithe
 
 from __future__ import annotations
 
+import functools
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -43,8 +44,8 @@ from ..certify import Interior, ritz_bounds
 from ..errors import FreeFreeError, ModelError, SingularMatrixError
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
-from ..refine import DEFAULT_MAX_STEPS, refine_basis, small_eigh
-from ..rom import Basis, congruence
+from ..refine import DEFAULT_MAX_STEPS, refine_basis
+from ..rom import Basis
 from ..solvers import Factor, factorize, lowest_modes, mass_shift
 
 __all__ = [
@@ -304,8 +305,9 @@ def partitioned_basis(
         highest kept fixed-interface eigenvalues, up to which every subdomain is
         represented).
     certify : bool
-        Compute the certified error bound of every reduced eigenvalue
-        (``info["certificate"]``; one more block solve of N_r columns).
+        Attach a certifier: `partcb.rom.project` then bounds the error of every
+        reduced eigenvalue (``ReducedModel.error_bound``; one more block solve of N_r
+        columns).
     progress : callable, optional
         ``progress(step, largest_bound)`` after each refinement step.
 
@@ -404,7 +406,7 @@ def partitioned_basis(
     if not keep.all():
         cols = np.concatenate([keep, np.ones(Z.shape[1], dtype=bool)])
         T, is_q = T[:, cols], is_q[cols]
-    refined = certificate = None
+    refined = certifier = None
     if tol or certify:
         t0 = time.perf_counter()
         psi_cols = np.flatnonzero(~is_q)[: s_dofs.size]
@@ -437,9 +439,7 @@ def partitioned_basis(
             T = refined.T
             times["refine"] = time.perf_counter() - t0
         if certify:
-            t0 = time.perf_counter()
-            certificate = _certify_basis(model, T, interior)
-            times["certify"] = time.perf_counter() - t0
+            certifier = functools.partial(_certify, interior=interior)
     times["total"] = time.perf_counter() - tic
     info = {
         "method": "partitioned",
@@ -457,20 +457,12 @@ def partitioned_basis(
     }
     if refined is not None:
         info["refine"] = {"tol": float(tol), **refined.to_dict()}
-    if certificate is not None:
-        info["certificate"] = certificate
-    return Basis(T, retained, info)
+    return Basis(T, retained, info, certifier=certifier)
 
 
-def _certify_basis(model: StructuralModel, T: np.ndarray, interior: Interior) -> dict:
-    """Certified bounds of every Ritz value of ``T`` (the same pairs `project` computes)."""
-    w, Phi = small_eigh(congruence(model.K, T), congruence(model.M, T))
-    b = ritz_bounds(w, T @ Phi, interior)
-    return {
-        "error_bound": b["error_bound"].tolist(),
-        "linear_bound": b["linear_bound"].tolist(),
-        "lower": b["lower"].tolist(),
-    }
+def _certify(omega2: np.ndarray, X: np.ndarray, *, interior: Interior) -> dict:
+    """`partcb.certify.ritz_bounds` of the reduced eigenpairs `project` computes."""
+    return ritz_bounds(omega2, X, interior)
 
 
 def _diag_ratio_max(K: sp.spmatrix, M: sp.spmatrix) -> float:
