@@ -47,6 +47,8 @@ __all__ = [
     "certify_rom",
     "SturmResult",
     "sturm_check",
+    "sturm_rom",
+    "certificate_summary",
 ]
 
 
@@ -403,3 +405,67 @@ def sturm_check(
         )
     n_rom = int(np.sum(np.asarray(omega2) < sigma))
     return SturmResult(float(sigma), int(n_neg), n_rom, backend)
+
+
+def certificate_summary(error_bound: np.ndarray | None, refine: dict | None = None) -> str:
+    """One line on the certified eigenvalue errors (and the refinement that got them).
+
+    Parameters
+    ----------
+    error_bound : ndarray or None
+        `partcb.rom.ReducedModel.error_bound`.
+    refine : dict, optional
+        ``info["refine"]`` of a refined basis (tol, steps, targets, uncertified modes).
+    """
+    if error_bound is None or len(error_bound) == 0:
+        return "no certificate (the method or the file has none)"
+    eb = np.asarray(error_bound)
+    if refine is None:
+        k = min(10, eb.size)
+        return (
+            f"certified eigenvalue error (paper's basis, not refined): lowest {k} <= "
+            f"{eb[:k].max():.1e}, all {eb.size} <= {eb.max():.1e}"
+        )
+    n, tol = refine["n_target"], refine["tol"]
+    head = f"refined in {refine['steps']} steps: "
+    if refine["converged"]:
+        head += f"lowest {n} modes certified <= {tol:.0e} (largest bound {eb[:n].max():.1e})"
+    else:
+        bad = refine["uncertified_modes"]
+        head += (
+            f"NOT all certified after the step limit: {len(bad)} of the lowest {n} modes "
+            f"above {tol:.0e} (modes {', '.join(map(str, bad[:10]))}"
+            + (" ...)" if len(bad) > 10 else ")")
+            + f", largest bound {eb[:n].max():.1e}"
+        )
+    return head + f"; all {eb.size}: <= {eb.max():.1e}"
+
+
+def sturm_rom(model, rom, n: int | None = None, *, solver: str = "auto") -> SturmResult:
+    """The Sturm check of a reduced model: no exact mode missing below its n-th mode.
+
+    Parameters
+    ----------
+    model : StructuralModel
+        The full model.
+    rom : ReducedModel
+        With its certificate (``info["certificate"]["lower"]``), or at least its
+        eigenvalues (the shift is then put halfway to the next reduced eigenvalue).
+    n : int, optional
+        Modes to confirm (default: the refinement's targets, else all but the last).
+    solver : str
+        Back end of the indefinite factorization.
+
+    Returns
+    -------
+    SturmResult
+    """
+    w = np.asarray(rom.omega2)
+    if w.size == 0:
+        raise CertificateError("the reduced model has no eigenvalues to check")
+    if n is None:
+        n = rom.info.get("refine", {}).get("n_target") or max(w.size - 1, 1)
+    n = int(min(max(n, 1), w.size))
+    lower = np.asarray(rom.info.get("certificate", {}).get("lower", w))
+    sigma = sturm_shift(w, lower, n)
+    return sturm_check(model.K, model.M, w, sigma, solver=solver)

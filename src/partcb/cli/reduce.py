@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from ..errors import ModelError
+from ..refine import DEFAULT_MAX_STEPS
 from ..solvers import SOLVER_NAMES
 from .common import (
     Stages,
@@ -133,6 +134,29 @@ def _reduce(p: argparse.ArgumentParser):
         default="auto",
         help="sparse factorization back end (default auto)",
     )
+    r = p.add_argument_group("refinement and certificates")
+    r.add_argument(
+        "--tol",
+        type=float,
+        default=1e-6,
+        metavar="TOL",
+        help="refine the basis with the K_oo factor until every mode below the budget's "
+        "cut-off has a certified relative eigenvalue error <= TOL (default 1e-6; 0: the "
+        "paper's basis, not refined)",
+    )
+    r.add_argument(
+        "--max-steps", type=int, default=DEFAULT_MAX_STEPS, metavar="N",
+        help=f"most refinement steps (default {DEFAULT_MAX_STEPS})",
+    )  # fmt: skip
+    r.add_argument(
+        "--target-modes", type=int, metavar="N",
+        help="apply --tol to the lowest N modes instead (at most the number of modal columns)",
+    )  # fmt: skip
+    r.add_argument(
+        "--sturm", action="store_true",
+        help="prove by a Sturm count (LDL' inertia of K - sigma M) that no exact mode below "
+        "the certified ones is missing from the ROM",
+    )  # fmt: skip
     g.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel workers")
     g.add_argument("--dask", metavar="ADDR", help="Dask scheduler address")
     o = p.add_argument_group("output")
@@ -166,12 +190,18 @@ def _reduce(p: argparse.ArgumentParser):
             raise ModelError(f"--fmax-hz must be positive, got {args.fmax_hz}")
         if args.jobs < 1:
             raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
+        if not (args.tol >= 0 and args.tol < 1):
+            raise ModelError(f"--tol must lie in [0, 1), got {args.tol}")
+        if args.max_steps < 0:
+            raise ModelError(f"--max-steps must be >= 0, got {args.max_steps}")
+        if args.target_modes is not None and args.target_modes < 1:
+            raise ModelError(f"--target-modes must be >= 1, got {args.target_modes}")
         stages = Stages(args, ["load", "partition", "reduce", "save"])
         try:
-            model, rom, times = _reduce_run(args, stages)
+            model, rom, times, sturm = _reduce_run(args, stages)
         finally:
             stages.close()
-        _report(args, model, rom, times)
+        _report(args, model, rom, times, sturm)
         return 0
 
     def _reduce_run(args: argparse.Namespace, stages: Stages):
@@ -235,6 +265,10 @@ def _reduce(p: argparse.ArgumentParser):
                 free_free="auto" if args.free_free else "error",
                 executor=ex,
                 progress=progress(args),
+                tol=args.tol or None,
+                max_steps=args.max_steps,
+                n_target=args.target_modes,
+                refine_progress=None if args.quiet else _step_line,
                 **budget_kw,
             )
             times["reduce"] = time.perf_counter() - t0
@@ -262,19 +296,34 @@ def _reduce(p: argparse.ArgumentParser):
             "n_rigid_null": info.get("n_rigid_null", 0),
             "n_dropped_rigid": info.get("n_dropped_rigid", 0),
             "shift": info.get("shift", 0.0),
+            "tol": args.tol,
+            "refine": info.get("refine"),
             "times_s": times,
         }
+        if args.sturm:
+            from ..certify import sturm_rom
+
+            t0 = time.perf_counter()
+            sturm = sturm_rom(model, rom, solver=args.solver)
+            settings["sturm"] = sturm.to_dict()
+            times["sturm"] = time.perf_counter() - t0
+        else:
+            sturm = None
         t0 = time.perf_counter()
         save_rom(rom, args.out, xi=xi, include_T=args.save_T, settings=settings)
         times["save"] = time.perf_counter() - t0
         stages.next()
-        return model, rom, times
+        return model, rom, times, sturm
 
-    def _report(args: argparse.Namespace, model, rom, times: dict) -> None:
+    def _step_line(step: int, worst: float) -> None:
+        print(f"refine: step {step}, largest target bound {worst:.1e}", file=sys.stderr)
+
+    def _report(args: argparse.Namespace, model, rom, times: dict, sturm=None) -> None:
         import os
 
         import numpy as np
 
+        from ..certify import certificate_summary
         from ..check import check_rom
         from ..report import write_check
         from ..solvers import is_rigid
@@ -295,6 +344,9 @@ def _reduce(p: argparse.ArgumentParser):
             + f"), {n_rig} rigid-body modes",
         )
         say(args, f"lowest reduced frequencies [Hz]: {freqs(rom.freq_hz)}")
+        say(args, certificate_summary(rom.error_bound, info.get("refine")))
+        if sturm is not None:
+            say(args, sturm.summary())
         say(args, "timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in times.items()))
         say(args, f"peak memory: {peak_rss_mb():.0f} MB (this process; workers apart)")
         say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
