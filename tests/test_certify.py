@@ -35,26 +35,26 @@ def _bounds(rom):
     return np.array(c["error_bound"]), np.array(c["linear_bound"]), np.array(c["lower"])
 
 
-def _check_bounds(model, basis, rom, w, V, *, n_check=None):
-    """Per-index bounds hold below the Sturm shift that passes; nearest-eigenvalue always."""
-    eb, lin, lower = _bounds(rom)
+def _check_bounds(model, rom, w, V):
+    """Nearest-eigenvalue bounds always hold; per-index ones below a passed Sturm count."""
+    eb, lin, _ = _bounds(rom)
     th = rom.omega2
     floor = _ref_floor(model, w, V)
     # linear bound: an exact eigenvalue within it of every Ritz value, no index argument
     for j in range(th.size):
         near = np.min(np.abs(th[j] - w) / w)
         assert near <= lin[j] * (1 + 1e-6) + floor.max(), (j, near, lin[j])
-    # per-index: theta_j >= lambda_j always (Rayleigh-Ritz); <= bound where Sturm proves
-    # the index (no exact mode missing below the shift)
+    # theta_j >= lambda_j always (Rayleigh-Ritz)
     assert np.all(th >= w[: th.size] * (1 - floor[: th.size]) - 1e-300)
-    n = th.size - 1 if n_check is None else n_check
-    sigma = sturm_shift(th, lower, n)
-    res = sturm_check(model.K, model.M, th, sigma)
-    assert res.n_below == int(np.sum(w < sigma))  # the count itself is right
-    if res.passed:
+    st = rom.info["certificate"]["sturm"]
+    assert st["n_below"] == int(np.sum(w < st["sigma"]))  # the count itself is right
+    if st["passed"]:
+        n = st["n_rom_below"]
         err = (th[:n] - w[:n]) / w[:n]
         assert np.all(err <= eb[:n] + floor[:n]), (err / eb[:n]).max()
-    return res
+    else:  # a mode is missing: only the nearest-eigenvalue bounds are claimed
+        assert np.array_equal(eb, lin)
+    return st
 
 
 def test_truss_plain_and_refined_bounds_hold():
@@ -63,10 +63,10 @@ def test_truss_plain_and_refined_bounds_hold():
     part = Partition.from_sets(pt.subdomains, model.n_dof)
     w, V = _exact(model)
     for tol in (None, 1e-4, 1e-10):
-        basis = partitioned_basis(model, part, [10, 20], tol=tol)
+        basis = partitioned_basis(model, part, [10, 20], tol=tol, sturm=True, n_target=10)
         rom = project(model, basis, method="partitioned")
-        res = _check_bounds(model, basis, rom, w, V, n_check=10)
-        assert res.passed  # the lowest 10 are all there, even in the paper's basis
+        st = _check_bounds(model, rom, w, V)
+        assert st["passed"]  # the lowest 10 are all there, even in the paper's basis
     # the refined bounds are tight enough to be useful (and still above the truth)
     eb, _, _ = _bounds(rom)
     assert eb[:10].max() < 1e-9
@@ -90,11 +90,11 @@ def test_random_spd_bounds_never_below_true_error(seed, n, consistent, n_sub, n_
     is_s = np.zeros(n, bool)
     is_s[retained] = True
     counts = [min(n_q, int(np.sum(~is_s[part.dofs(i)]))) for i in range(part.n_subdomains)]
-    basis = partitioned_basis(model, part, counts, tol=refine)
+    basis = partitioned_basis(model, part, counts, tol=refine, sturm=True)
     rom = project(model, basis, method="partitioned")
     w, V = _exact(model)
     if rom.n_r >= 2:
-        _check_bounds(model, basis, rom, w, V, n_check=max(1, min(rom.n_r - 1, sum(counts))))
+        _check_bounds(model, rom, w, V)
 
 
 def test_clustered_spectrum_gets_one_bound():
@@ -112,9 +112,11 @@ def test_clustered_spectrum_gets_one_bound():
     w, V = _exact(m2)
     assert np.allclose(w[0], w[1], rtol=1e-9)  # a true double eigenvalue
     part = metis_partition(m2, 2)
-    basis = partitioned_basis(m2, part, [8, 8], retained=np.array([0, n0 - 12]), tol=1e-8)
+    basis = partitioned_basis(
+        m2, part, [8, 8], retained=np.array([0, n0 - 12]), tol=1e-8, n_target=6, sturm=True
+    )
     rom = project(m2, basis, method="partitioned")
-    _check_bounds(m2, basis, rom, w, V, n_check=6)
+    assert _check_bounds(m2, rom, w, V)["passed"]
 
 
 def test_free_free_rigid_modes_bounded_absolutely():

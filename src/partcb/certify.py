@@ -166,7 +166,7 @@ def ritz_bounds(
     *,
     MX: np.ndarray | None = None,
     V: np.ndarray | None = None,
-    gap_below: float | None = None,
+    proved: tuple[int, float] | None = None,
 ) -> dict:
     """Certified bounds of the Ritz values ``theta`` with M-orthonormal Ritz vectors ``X``.
 
@@ -180,9 +180,13 @@ def ritz_bounds(
         The ``K^-1`` operator of the build.
     MX, V : ndarray, optional
         ``M X`` and ``K_sigma^-1 M X`` if already computed.
-    gap_below : float, optional
-        A proven lower bound of ``lambda_{k+1}`` (e.g. the Sturm shift): lets the highest
-        Ritz value get the quadratic bound too.
+    proved : (n, sigma), optional
+        A passed Sturm count: exactly n exact eigenvalues lie below ``sigma``, so the
+        intervals of the lowest n Ritz values hold ``lambda_1 .. lambda_n`` and
+        ``lambda_{n+1} >= sigma``. The quadratic bounds of those n then use ``sigma`` as
+        the gap below them and are rigorous per index. Without it they take the gap to
+        the next Ritz value's interval, which assumes that no exact mode is missing
+        there (what the Sturm count would prove).
 
     Returns
     -------
@@ -234,16 +238,19 @@ def ritz_bounds(
     e = np.empty(k)
     e_lin = np.empty(k)
     groups = _clusters(lo, hi)
+    n_pr, sig_pr = proved if proved is not None else (0, None)
     for c, idx in enumerate(groups):
         # Kahan: the block residual norm bounds every member of a cluster
         eps_c = float(np.sqrt(max(sla.eigvalsh(G[np.ix_(idx, idx)])[-1], 0.0)))
         e_lin[idx] = eps_c
         # gaps to the neighbouring clusters' intervals (mu descends as j ascends)
         up = np.inf if c == 0 else lo[groups[c - 1]].min() - mu[idx].max()
-        if c + 1 < len(groups):
+        if idx.min() < n_pr <= idx.max():
+            down = -np.inf  # the proof ends inside the cluster: no gap known
+        elif idx.max() == n_pr - 1:
+            down = mu[idx].min() - 1.0 / (sig_pr - sigma)  # lambda_{n+1} >= sigma, proved
+        elif c + 1 < len(groups):
             down = mu[idx].min() - hi[groups[c + 1]].max()
-        elif gap_below is not None and gap_below - sigma > 0:
-            down = mu[idx].min() - 1.0 / (gap_below - sigma)
         else:
             down = -np.inf  # the highest Ritz value: nothing proves a gap below it
         gap = min(up, down)
@@ -267,7 +274,7 @@ def ritz_bounds(
     return out
 
 
-def certify_rom(rom, interior: Interior, *, gap_below: float | None = None) -> dict:
+def certify_rom(rom, interior: Interior, *, proved: tuple[int, float] | None = None) -> dict:
     """`ritz_bounds` for every eigenvalue of a reduced model that keeps its basis ``T``.
 
     Parameters
@@ -275,8 +282,8 @@ def certify_rom(rom, interior: Interior, *, gap_below: float | None = None) -> d
     rom : ReducedModel
         With ``T`` and ``Phi`` (``Phi' M* Phi = I``).
     interior : Interior
-    gap_below : float, optional
-        See `ritz_bounds`.
+    proved : (n, sigma), optional
+        A passed Sturm count (see `ritz_bounds`).
 
     Returns
     -------
@@ -286,7 +293,7 @@ def certify_rom(rom, interior: Interior, *, gap_below: float | None = None) -> d
     if getattr(rom, "T", None) is None:
         raise CertificateError("certificates need the basis T (keep_T=True / --save-T)")
     X = rom.T @ rom.Phi
-    return ritz_bounds(rom.omega2, X, interior, gap_below=gap_below)
+    return ritz_bounds(rom.omega2, X, interior, proved=proved)
 
 
 @dataclass(frozen=True)
@@ -319,6 +326,11 @@ class SturmResult:
     def n_missing(self) -> int:
         """Exact eigenvalues below ``sigma`` that the ROM does not have."""
         return max(self.n_below - self.n_rom_below, 0)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SturmResult:
+        """The inverse of `to_dict`."""
+        return cls(float(d["sigma"]), int(d["n_below"]), int(d["n_rom_below"]), d["backend"])
 
     def to_dict(self) -> dict:
         """JSON-serialisable summary."""

@@ -164,7 +164,7 @@ def method_options(
         return {"n_modes": size}
     if partition is None:
         return "needs a partition"
-    if method == "partitioned":
+    if method in ("partitioned", "partitioned_refined"):
         if size < n_s:
             return f"needs size >= {n_s} (retained DOF)"
         counts = split(size) if split is not None else None
@@ -317,8 +317,13 @@ def compare_model(
         if method == "balanced":
             r["states"] = int(rom.n_states)
             r["hsv_discarded_sum"] = rom.info["hsv_discarded_sum"]
-        if method in ("partitioned", "craig_bampton"):
+        if method in ("partitioned", "partitioned_refined", "craig_bampton"):
             r["n_modes"] = rom.info["n_modes"]
+        if "refine" in rom.info:
+            r["refine_steps"] = rom.info["refine"]["steps"]
+            r["refine_converged"] = rom.info["refine"]["converged"]
+        if getattr(rom, "error_bound", None) is not None:
+            r["error_bound_max_k"] = float(np.max(rom.error_bound[: settings.k_eig]))
         if method == "craig_bampton":
             r["n_interface"] = rom.info["n_interface"]
         runs.append(r)

@@ -361,6 +361,7 @@ def project(
             "error_bound": b["error_bound"].tolist(),
             "linear_bound": b["linear_bound"].tolist(),
             "lower": b["lower"].tolist(),
+            **({"sturm": b["sturm"]} if "sturm" in b else {}),
         }
         times["certify"] = time.perf_counter() - t2
     info["times_s"] = times

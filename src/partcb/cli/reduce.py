@@ -268,6 +268,7 @@ def _reduce(p: argparse.ArgumentParser):
                 tol=args.tol or None,
                 max_steps=args.max_steps,
                 n_target=args.target_modes,
+                sturm=args.sturm,
                 refine_progress=None if args.quiet else _step_line,
                 **budget_kw,
             )
@@ -300,15 +301,7 @@ def _reduce(p: argparse.ArgumentParser):
             "refine": info.get("refine"),
             "times_s": times,
         }
-        if args.sturm:
-            from ..certify import sturm_rom
-
-            t0 = time.perf_counter()
-            sturm = sturm_rom(model, rom, solver=args.solver)
-            settings["sturm"] = sturm.to_dict()
-            times["sturm"] = time.perf_counter() - t0
-        else:
-            sturm = None
+        sturm = info.get("certificate", {}).get("sturm")
         t0 = time.perf_counter()
         save_rom(rom, args.out, xi=xi, include_T=args.save_T, settings=settings)
         times["save"] = time.perf_counter() - t0
@@ -346,7 +339,9 @@ def _reduce(p: argparse.ArgumentParser):
         say(args, f"lowest reduced frequencies [Hz]: {freqs(rom.freq_hz)}")
         say(args, certificate_summary(rom.error_bound, info.get("refine")))
         if sturm is not None:
-            say(args, sturm.summary())
+            from ..certify import SturmResult
+
+            say(args, SturmResult.from_dict(sturm).summary())
         say(args, "timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in times.items()))
         say(args, f"peak memory: {peak_rss_mb():.0f} MB (this process; workers apart)")
         say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))

@@ -9,6 +9,7 @@ list of method names.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
@@ -25,7 +26,10 @@ from .budget import budgeted_basis
 from .modal import modal_basis, modal_static_basis
 from .substructure import craig_bampton_basis, guyan_basis
 
-__all__ = ["Method", "METHODS", "METHOD_NAMES", "get_method", "reduce"]
+__all__ = ["Method", "METHODS", "METHOD_NAMES", "REFINED_TOL", "get_method", "reduce"]
+
+#: Certified relative eigenvalue error of ``"partitioned_refined"`` unless ``tol=`` says.
+REFINED_TOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -63,6 +67,13 @@ METHODS: tuple[Method, ...] = (
         "partitioned",
         budgeted_basis,
         "partitioned Craig-Bampton (Liu & Onoda)",
+        needs_partition=True,
+        free_free=True,
+    ),
+    Method(
+        "partitioned_refined",
+        functools.partial(budgeted_basis, tol=REFINED_TOL),
+        "partitioned, refined with the K_oo factor to a certified tolerance",
         needs_partition=True,
         free_free=True,
     ),
@@ -127,7 +138,9 @@ def reduce(
         Keep ``T`` in the result.
     **options
         Method-specific options (partitioned: ``fmax_hz``, ``fmax_factor``,
-        ``max_modes``, ``progress``).
+        ``max_modes``, ``progress``; and the refinement, `partcb.refine`: ``tol``
+        (None: the paper's basis; ``"partitioned_refined"`` defaults to
+        `REFINED_TOL`), ``max_steps``, ``n_target``, ``refine_progress``).
 
     Returns
     -------

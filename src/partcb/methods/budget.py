@@ -499,6 +499,7 @@ def budgeted_basis(
     tol: float | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
     n_target: int | None = None,
+    sturm: bool = False,
     refine_progress: Callable[[int, float], None] | None = None,
 ) -> Basis:
     """The partitioned basis (Eq. 13) with its mode budget chosen by `mode_budget`.
@@ -507,7 +508,7 @@ def budgeted_basis(
     is `ModeBudget.to_dict` and ``info["times_s"]["budget"]`` its time. With ``tol``
     the basis is refined (`partcb.refine`) until the reduced modes below the budget's
     cut-off (or the lowest ``n_target``) are certified to ``tol``; ``max_steps``,
-    ``refine_progress`` as in `partitioned_basis`.
+    ``sturm``, ``refine_progress`` as in `partitioned_basis`.
 
     Returns
     -------
@@ -542,6 +543,7 @@ def budgeted_basis(
         tol=tol,
         max_steps=max_steps,
         n_target=n_target,
+        sturm=sturm,
         cutoff_omega2=None if budget.cutoff_hz is None else (2 * np.pi * budget.cutoff_hz) ** 2,
         progress=refine_progress,
     )

@@ -40,11 +40,11 @@ from typing import Literal
 import numpy as np
 import scipy.sparse as sp
 
-from ..certify import Interior, ritz_bounds
+from ..certify import Interior, ritz_bounds, sturm_check, sturm_shift
 from ..errors import FreeFreeError, ModelError, SingularMatrixError
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
-from ..refine import DEFAULT_MAX_STEPS, refine_basis
+from ..refine import DEFAULT_MAX_STEPS, refine_basis, target_count
 from ..rom import Basis
 from ..solvers import Factor, factorize, lowest_modes, mass_shift
 
@@ -267,6 +267,7 @@ def partitioned_basis(
     n_target: int | None = None,
     cutoff_omega2: float | None = None,
     certify: bool = True,
+    sturm: bool = False,
     progress: Callable[[int, float], None] | None = None,
 ) -> Basis:
     """The basis ``T`` of the paper's theorem, Eq. (13), for any placement of retained DOF.
@@ -308,6 +309,10 @@ def partitioned_basis(
         Attach a certifier: `partcb.rom.project` then bounds the error of every
         reduced eigenvalue (``ReducedModel.error_bound``; one more block solve of N_r
         columns).
+    sturm : bool
+        Also prove by a Sturm count (LDL' inertia of ``K - sigma M``, one more sparse
+        factorization of the full size) that no exact mode is missing below the target
+        modes; their bounds are then rigorous per index (``info["certificate"]["sturm"]``).
     progress : callable, optional
         ``progress(step, largest_bound)`` after each refinement step.
 
@@ -407,7 +412,7 @@ def partitioned_basis(
         cols = np.concatenate([keep, np.ones(Z.shape[1], dtype=bool)])
         T, is_q = T[:, cols], is_q[cols]
     refined = certifier = None
-    if tol or certify:
+    if tol or certify or sturm:
         t0 = time.perf_counter()
         psi_cols = np.flatnonzero(~is_q)[: s_dofs.size]
         interior = Interior.build(
@@ -438,8 +443,16 @@ def partitioned_basis(
             )
             T = refined.T
             times["refine"] = time.perf_counter() - t0
-        if certify:
-            certifier = functools.partial(_certify, interior=interior)
+        if certify or sturm:
+            certifier = functools.partial(
+                _certify,
+                interior=interior,
+                sturm=sturm,
+                n_target=refined.n_target if refined is not None else n_target,
+                n_q=int(is_q.sum()),
+                cutoff=cutoff_omega2,
+                solver=solver,
+            )
     times["total"] = time.perf_counter() - tic
     info = {
         "method": "partitioned",
@@ -460,9 +473,39 @@ def partitioned_basis(
     return Basis(T, retained, info, certifier=certifier)
 
 
-def _certify(omega2: np.ndarray, X: np.ndarray, *, interior: Interior) -> dict:
-    """`partcb.certify.ritz_bounds` of the reduced eigenpairs `project` computes."""
-    return ritz_bounds(omega2, X, interior)
+def _certify(
+    omega2: np.ndarray,
+    X: np.ndarray,
+    *,
+    interior: Interior,
+    sturm: bool,
+    n_target: int | None,
+    n_q: int,
+    cutoff: float | None,
+    solver: str,
+) -> dict:
+    """`partcb.certify.ritz_bounds` of the reduced eigenpairs `project` computes.
+
+    With ``sturm`` a Sturm count at a shift just above the target modes proves
+    their index, and their quadratic bounds are recomputed with the proven gap; if it
+    fails (a mode is missing) every bound falls back to the nearest-eigenvalue one.
+    """
+    MX = interior.M @ X
+    V, _ = interior.solve(MX)
+    b = ritz_bounds(omega2, X, interior, MX=MX, V=V)
+    if not sturm:
+        return b
+    # the modes the tolerance is about: the refinement's targets, or the same rule
+    n = n_target or target_count(omega2, n_q, cutoff)
+    n = int(min(max(n, 1), omega2.size))
+    sigma = sturm_shift(omega2, b["lower"], n)
+    res = sturm_check(interior.K, interior.M, omega2, sigma, solver=solver)
+    if res.passed:
+        b = ritz_bounds(omega2, X, interior, MX=MX, V=V, proved=(n, sigma))
+    else:
+        b["error_bound"] = b["linear_bound"]
+    b["sturm"] = res.to_dict()
+    return b
 
 
 def _diag_ratio_max(K: sp.spmatrix, M: sp.spmatrix) -> float:
