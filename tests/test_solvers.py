@@ -200,3 +200,10 @@ def test_indefinite_factorization_solves_K_minus_w2_M(solver):
     if solver != "splu":  # SuperLU cannot tell indefinite once it pivoted off the diagonal
         with pytest.raises(SingularMatrixError):
             factorize(A, solver=solver)  # the SPD path refuses it
+
+
+def test_one_rigid_rule():
+    # round-off zeros are rigid; a soft genuine mode beside a stiff one is not
+    w2 = np.array([-3e-5, 2e-4, 100.0, 1e12])
+    np.testing.assert_array_equal(solvers.is_rigid(w2), [True, True, False, False])
+    np.testing.assert_array_equal(solvers.is_rigid(w2, scale=1.0), [False, False, False, False])

@@ -30,7 +30,7 @@ from .errors import SingularMatrixError
 from .model import ModelError, StructuralModel
 from .response import ModalSystem, frf_full, frf_modal, mac
 from .rom import ReducedModel
-from .solvers import RIGID_RTOL, lowest_modes, mass_shift
+from .solvers import is_rigid, lowest_modes, mass_shift
 
 __all__ = [
     "FULL_EIG_MAX",
@@ -305,7 +305,7 @@ def check_rom(
     k = int(min(k, n_r))
     notices: list[str] = []
     w2max = float(np.max(np.abs(omega2))) if n_r else 1.0
-    rigid = np.abs(omega2[:k]) <= RIGID_RTOL * w2max
+    rigid = is_rigid(omega2[:k], w2max)
     f_rom = np.sqrt(np.clip(omega2, 0, None)) / (2 * np.pi)
 
     # full modes
@@ -329,7 +329,7 @@ def check_rom(
         f_full = np.sqrt(np.clip(w_full, 0, None)) / (2 * np.pi)
         with np.errstate(divide="ignore", invalid="ignore"):
             rel = np.where(
-                rigid | (np.abs(w_full) <= RIGID_RTOL * w2max),
+                rigid | is_rigid(w_full, w2max),
                 np.nan,
                 (f_rom[:k] - f_full) / f_full,
             )
@@ -352,7 +352,7 @@ def check_rom(
             M_ = mac(Phi_full, X, model.M)
             mac_diag = np.diag(M_).copy()
             wf = w_full
-            rigid_f = np.abs(wf) <= RIGID_RTOL * w2max
+            rigid_f = is_rigid(wf, w2max)
             mac_sub = np.empty(k)
             for j in range(k):
                 if rigid_f[j]:
@@ -374,18 +374,18 @@ def check_rom(
             f"the model {io_model.n_inputs} and {io_model.n_outputs}"
         )
     elif n_r:
-        elastic = f_rom[np.abs(omega2) > RIGID_RTOL * w2max]
+        elastic = f_rom[~is_rigid(omega2, w2max)]
         if band_hz is None:
             top = f_rom[k - 1] if k and f_rom[k - 1] > 0 else f_rom.max(initial=0.0)
             hi = 1.5 * top if top > 0 else 1.0
-            lo = hi / n_freq if rigid.any() or (omega2 <= RIGID_RTOL * w2max).any() else 0.0
+            lo = hi / n_freq if rigid.any() or is_rigid(omega2, w2max).any() else 0.0
         else:
             lo, hi = (float(b) for b in band_hz)
             if not (0 <= lo < hi):
                 raise ModelError(f"the FRF band must satisfy 0 <= low < high, got {band_hz}")
         res = [f_rom] + ([f_full] if f_full is not None else [])
         freq_hz = _off_resonance(np.linspace(lo, hi, int(n_freq)), np.concatenate(res))
-        first = elastic if f_full is None else f_full[np.abs(w_full) > RIGID_RTOL * w2max]
+        first = elastic if f_full is None else f_full[~is_rigid(w_full, w2max)]
         low_hz = 0.5 * float(first[0]) if first.size else None
         omega = 2 * np.pi * freq_hz
         undamped = dataclasses.replace(io_model, C=None)

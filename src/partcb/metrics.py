@@ -26,7 +26,7 @@ from .response import (
     rom_modal_system,
 )
 from .rom import ROM, StateSpaceROM
-from .solvers import factorize
+from .solvers import factorize, is_rigid
 
 __all__ = [
     "COMPARE_MAX_DOF",
@@ -216,7 +216,7 @@ def reference(
     if model.B0 is None or model.S1 is None:
         raise ModelError("compare needs actuators (B0) and sensors (S1/S2)")
     (A, B, C, D), w2, Phi = full_state_space(model, xi)
-    if w2[0] <= 1e-9 * w2[-1]:
+    if is_rigid(w2[:1], w2[-1]).any():
         raise ModelError(
             "the complete model has rigid-body modes (omega^2 ~ 0): the responses, FRF "
             "and H2 norm of compare are not defined for a free-free structure"

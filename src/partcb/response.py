@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from .errors import ModelError
 from .model import StructuralModel
 from .rom import modal_damping
-from .solvers import dense_modes, factorize
+from .solvers import dense_modes, factorize, is_rigid
 
 __all__ = [
     "ModalSystem",
@@ -33,11 +33,6 @@ __all__ = [
 #: Largest model whose complete eigen-decomposition is computed densely.
 FULL_DENSE_MAX = 4000
 
-#: A modal eigenvalue counts as a rigid-body (zero) one below this fraction of the largest:
-#: the round-off level of a dense symmetric eigen-solve, not a physical cut-off.
-RIGID_RTOL = 1e-12
-
-
 def _oscillator(omega2: np.ndarray, xi: np.ndarray, t: np.ndarray):
     """Unit-step response ``s``, its rate ``s'`` and ``s''`` of every mode at times ``t``.
 
@@ -47,9 +42,8 @@ def _oscillator(omega2: np.ndarray, xi: np.ndarray, t: np.ndarray):
     t = np.asarray(t, dtype=float)[:, None]
     omega2 = np.asarray(omega2, dtype=float)
     scale = max(float(np.abs(omega2).max(initial=0.0)), np.finfo(float).tiny)
-    # rigid = zero to the round-off of an eigen-solve whose largest value is `scale`;
-    # small genuine eigenvalues are not rigid and the formulas below stay exact for them
-    rigid = np.abs(omega2) <= RIGID_RTOL * scale
+    # the one rigid-body rule of partcb (solvers.is_rigid), relative to the largest
+    rigid = is_rigid(omega2, scale)
     if np.any(omega2[~rigid] < 0):
         raise ModelError("a mode has a negative eigenvalue omega^2; the model is unstable")
     w = np.sqrt(np.where(rigid, 1.0, np.abs(omega2)))

@@ -54,8 +54,11 @@ BACKEND_NAMES: tuple[str, ...] = ("pardiso", "cholmod", "splu")
 #: What ``solver=`` / ``--solver`` accept.
 SOLVER_NAMES: tuple[str, ...] = ("auto", *BACKEND_NAMES)
 
-#: An eigenvalue is rigid-body (zero) when ``|omega^2| <= RIGID_RTOL * max |omega^2|``.
-RIGID_RTOL = 1e-8
+#: An eigenvalue is rigid-body (zero) when ``|omega^2| <= RIGID_RTOL * max |omega^2|``:
+#: the round-off level of a symmetric eigen-solve, not a physical cut-off, so a soft
+#: genuine mode beside a very stiff local one stays elastic (rigid-body modes of
+#: partcb's ROMs come out at ~1e-16 of the largest).
+RIGID_RTOL = 1e-12
 
 #: Below this size an eigen-problem is solved densely (LAPACK is faster and exact there).
 DENSE_EIG_MAX = 600
