@@ -9,7 +9,7 @@ from helpers import random_model
 from partcb.methods import reduce
 from partcb.methods.balanced import BALANCED_MAX_DOF
 from partcb.methods.modal import full_state_space
-from partcb.methods.substructure import craig_bampton_basis, interface_dofs, spread_modes
+from partcb.methods.substructure import craig_bampton_basis, interface_dofs
 from partcb.model import ModelError, StructuralModel
 from partcb.partition import Partition
 from partcb.rom import StateSpaceROM
@@ -139,14 +139,6 @@ def test_craig_bampton_with_all_modes_is_exact():
     assert np.max(rom6.omega2[:5] / w - 1) > 1e-6
 
 
-def test_spread_modes_is_even_and_respects_caps():
-    assert spread_modes(10, [8, 8]) == [5, 5]
-    assert spread_modes(11, [8, 8, 8]) == [4, 4, 3]
-    assert spread_modes(10, [2, 20]) == [2, 8]
-    with pytest.raises(ModelError):
-        spread_modes(30, [10, 10])
-
-
 def test_modal_static_captures_the_static_response_exactly():
     model = random_model(60, seed=4, consistent_mass=True, n_in=2)
     rom = reduce(model, "modal_static", n_modes=6)
@@ -212,3 +204,17 @@ def test_unknown_method_lists_the_rivals():
     model = random_model(10)
     with pytest.raises(ModelError, match="balanced.*craig_bampton|craig_bampton.*balanced"):
         reduce(model, "nope", n_modes=2)
+
+
+def test_craig_bampton_total_is_spread_by_frequency():
+    # an int means the same for Craig-Bampton as for the partitioned method
+    from partcb.methods.budget import budget_total
+
+    model = random_model(40, seed=11, consistent_mass=True)
+    part = _halves(model)
+    s_cb = np.union1d(interface_dofs(model, part), np.unique(model.B0.tocoo().row))
+    counts = list(budget_total(model, part, s_cb, 6).n_modes)
+    by_int = reduce(model, "craig_bampton", partition=part, n_modes=6)
+    by_list = reduce(model, "craig_bampton", partition=part, n_modes=counts)
+    assert by_int.info["n_modes"] == counts
+    np.testing.assert_allclose(by_int.omega2, by_list.omega2, rtol=1e-12)

@@ -33,6 +33,7 @@ __all__ = [
 #: Largest model whose complete eigen-decomposition is computed densely.
 FULL_DENSE_MAX = 4000
 
+
 def _oscillator(omega2: np.ndarray, xi: np.ndarray, t: np.ndarray):
     """Unit-step response ``s``, its rate ``s'`` and ``s''`` of every mode at times ``t``.
 

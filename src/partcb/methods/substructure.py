@@ -18,9 +18,10 @@ from ..errors import ModelError
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
 from ..rom import Basis
+from .budget import budget_total
 from .partitioned import partitioned_basis
 
-__all__ = ["guyan_basis", "craig_bampton_basis", "interface_dofs", "spread_modes"]
+__all__ = ["guyan_basis", "craig_bampton_basis", "interface_dofs"]
 
 
 def guyan_basis(
@@ -105,35 +106,6 @@ def interface_dofs(
     raise ModelError(f"interface must be 'separator' or 'boundary', got {interface!r}")
 
 
-def spread_modes(total: int, caps: Sequence[int]) -> list[int]:
-    """Spread ``total`` modes evenly over subdomains, at most ``caps[i]`` in subdomain i.
-
-    Parameters
-    ----------
-    total : int
-    caps : sequence of int
-        Largest count each subdomain can take (its ordinary DOF).
-
-    Returns
-    -------
-    list of int
-        Counts summing to ``total``; the remainder goes to the first subdomains.
-    """
-    caps = [int(c) for c in caps]
-    if total < 0 or total > sum(caps):
-        raise ModelError(f"cannot spread {total} modes over subdomains of {caps} ordinary DOF")
-    out = [0] * len(caps)
-    left = total
-    while left:
-        open_ = [i for i, c in enumerate(caps) if out[i] < c]
-        share, extra = divmod(left, len(open_))
-        for k, i in enumerate(open_):
-            add = min(share + (k < extra), caps[i] - out[i])
-            out[i] += add
-            left -= add
-    return out
-
-
 def craig_bampton_basis(
     model: StructuralModel,
     *,
@@ -157,8 +129,9 @@ def craig_bampton_basis(
     partition : Partition
         The subdomains.
     n_modes : int or sequence of int
-        Fixed-interface modes: in total (spread evenly with `spread_modes`) or per
-        subdomain.
+        Fixed-interface modes: a total, spread over the subdomains by frequency as
+        for the partitioned method (`partcb.methods.budget.budget_total`, one common
+        cut-off), or one count per subdomain.
     retained : ndarray of int, optional
         Retained DOF besides the interface (default: DOF of B0, S1, S2).
     solver : str
@@ -187,17 +160,24 @@ def craig_bampton_basis(
     s = retained_dofs(model) if retained is None else np.unique(retained)
     b = interface_dofs(model, partition, interface)
     s_cb = np.union1d(s, b).astype(np.int64)
-    is_s = np.zeros(model.n_dof, dtype=bool)
-    is_s[s_cb] = True
-    caps = [int((~is_s[partition.dofs(i)]).sum()) for i in range(partition.n_subdomains)]
     if n_modes is None:
         raise ModelError("Craig-Bampton needs n_modes (total int or one per subdomain)")
+    modes = None
     if isinstance(n_modes, (int, np.integer)):
-        counts = spread_modes(int(n_modes), caps)
+        budget = budget_total(
+            model, partition, s_cb, int(n_modes), solver=solver, executor=executor
+        )
+        counts, modes = list(budget.n_modes), budget.modes
     else:
         counts = [int(n) for n in n_modes]
     basis = partitioned_basis(
-        model, partition, counts, retained=s_cb, solver=solver, executor=executor
+        model,
+        partition,
+        counts,
+        retained=s_cb,
+        solver=solver,
+        executor=executor,
+        subdomain_modes=modes,
     )
     info = dict(basis.info, method="craig_bampton", n_interface=int(b.size))
     info["interface"] = interface
