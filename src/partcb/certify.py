@@ -478,6 +478,10 @@ def sturm_rom(model, rom, n: int | None = None, *, solver: str = "auto") -> Stur
     if n is None:
         n = rom.info.get("refine", {}).get("n_target") or max(w.size - 1, 1)
     n = int(min(max(n, 1), w.size))
-    lower = np.asarray(rom.info.get("certificate", {}).get("lower", w))
+    lower = rom.info.get("certificate", {}).get("lower")
+    if lower is None:  # a ROM read from a file: the lower bounds from its stored bounds
+        eb = getattr(rom, "error_bound", None)
+        lower = w if eb is None else w / (1 + np.asarray(eb))
+    lower = np.asarray(lower)
     sigma = sturm_shift(w, lower, n)
     return sturm_check(model.K, model.M, w, sigma, solver=solver)

@@ -90,6 +90,10 @@ class CheckReport:
         Upper end of the "low-frequency" range: half the first elastic frequency.
     notices : tuple of str
         What was skipped and why.
+    error_bound : ndarray, shape (k,) or None
+        The ROM's certified relative eigenvalue error bounds (`partcb.certify`).
+    sturm : dict or None
+        A Sturm count (`partcb.certify.SturmResult.to_dict`) when asked for.
     """
 
     k: int
@@ -109,6 +113,8 @@ class CheckReport:
     frf_rel_err: np.ndarray | None
     frf_low_hz: float | None
     notices: tuple[str, ...] = ()
+    error_bound: np.ndarray | None = None
+    sturm: dict | None = None
 
     @property
     def frf_err_low(self) -> float | None:
@@ -154,6 +160,8 @@ class CheckReport:
             "frf_err_median": self.frf_err_median,
             "frf_err_max": self.frf_err_max,
             "notices": list(self.notices),
+            "error_bound": lst(self.error_bound),
+            "sturm": self.sturm,
         }
 
     def to_markdown(self) -> str:
@@ -165,8 +173,11 @@ class CheckReport:
         out += [f"> {n}" for n in self.notices]
         if self.notices:
             out.append("")
-        head = "| mode | f_full [Hz] | f_rom [Hz] | rel. error | MAC | subspace MAC | residual |"
-        out += [head, "|---:|---:|---:|---:|---:|---:|---:|"]
+        head = (
+            "| mode | f_full [Hz] | f_rom [Hz] | rel. error | MAC | subspace MAC | residual "
+            "| certified bound (omega^2) |"
+        )
+        out += [head, "|---:|---:|---:|---:|---:|---:|---:|---:|"]
 
         def f(a, j, fmt):
             if a is None or not np.isfinite(a[j]):
@@ -179,9 +190,18 @@ class CheckReport:
                 f"| {j + 1}{tag} | {f(self.freq_full_hz, j, '.6g')} | "
                 f"{f(self.freq_rom_hz, j, '.6g')} | {f(self.freq_rel_err, j, '.2e')} | "
                 f"{f(self.mac_diag, j, '.4f')} | {f(self.mac_subspace, j, '.4f')} | "
-                f"{f(self.residuals, j, '.2e')} |"
+                f"{f(self.residuals, j, '.2e')} | {f(self.error_bound, j, '.1e')} |"
             )
         out.append("")
+        if self.error_bound is not None:
+            out.append(
+                "certified bound: of the relative eigenvalue (omega^2) error, from the Ritz "
+                "residuals; per mode index where a Sturm count shows no mode missing"
+            )
+        if self.sturm is not None:
+            from .certify import SturmResult
+
+            out.append(SturmResult.from_dict(self.sturm).summary())
         if self.frf_rel_err is not None:
             lo = self.frf_err_low
             out.append(
@@ -246,6 +266,7 @@ def check_rom(
     full: bool = True,
     solver: str = "auto",
     progress: Callable | None = None,
+    sturm: bool = False,
 ) -> CheckReport:
     """Compare a reduced model with the full model it was made from.
 
@@ -267,6 +288,9 @@ def check_rom(
         Solve the full eigenproblem (skipped anyway above `FULL_EIG_MAX` DOF).
     solver : str
         Factorization back end of the full eigen-solve.
+    sturm : bool
+        Also run a Sturm count (`partcb.certify.sturm_rom`) just above the k-th
+        reduced eigenvalue: proves that no exact mode below it is missing.
     progress : callable, optional
         ``tqdm``-like wrapper of the FRF frequency loop.
 
@@ -396,7 +420,15 @@ def check_rom(
         den = np.linalg.norm(H_f.reshape(len(omega), -1), axis=1)
         frf_err = num / np.where(den > 0, den, 1.0)
 
+    bound = getattr(rom, "error_bound", None)
+    sturm_res = None
+    if sturm:
+        from .certify import sturm_rom
+
+        sturm_res = sturm_rom(model, rom, k, solver=solver).to_dict()
     return CheckReport(
+        error_bound=None if bound is None else np.asarray(bound)[:k],
+        sturm=sturm_res,
         k=k,
         n_full=model.n_dof,
         n_r=n_r,

@@ -71,6 +71,12 @@ def _check(p: argparse.ArgumentParser):
     p.add_argument("--n-freq", type=int, default=200, help="FRF samples (default 200)")
     p.add_argument("--band-hz", metavar="LO,HI", help="FRF band [Hz] (default 0-1.5 f_k)")
     p.add_argument("--no-full", action="store_true", help="skip the full eigen-solve")
+    p.add_argument(
+        "--sturm",
+        action="store_true",
+        help="Sturm count (LDL' inertia of K - sigma M) above the k-th mode: proves no mode "
+        "below it is missing from the ROM",
+    )
     p.add_argument("--solver", choices=SOLVER_NAMES, default="auto")
     p.add_argument("--out", metavar="DIR", help="write check.md/json and PNG plots here")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
@@ -99,6 +105,7 @@ def _check(p: argparse.ArgumentParser):
             full=not args.no_full,
             solver=args.solver,
             progress=progress(args),
+            sturm=args.sturm,
         )
         print(rep.to_markdown())
         if args.out:
