@@ -40,7 +40,7 @@ import numpy as np
 from .errors import ModelError, PartcbError, require
 from .io.common import jsonable
 from .lqg import LQG_ERRORS, LQGWeights, closed_loop_check, failed_loop, full_lqg_cost
-from .methods import METHOD_NAMES, reduce
+from .methods import METHOD_NAMES, get_method, reduce
 from .methods.balanced import BALANCED_MAX_DOF
 from .methods.budget import budget_total
 from .methods.modal import DEFAULT_XI
@@ -58,7 +58,7 @@ from .metrics import (
 from .model import StructuralModel, retained_dofs
 from .partition import Partition
 from .report import runs_table, write_outputs
-from .rom import ROM
+from .rom import ROM, StateSpaceROM
 from .solvers import factorize
 
 __all__ = [
@@ -187,7 +187,7 @@ def method_options(
 
 def _timed_reduce(model, method, xi, solver, options) -> tuple[ROM, float, float]:
     opts = dict(options, solver=solver)
-    if method == "balanced":
+    if get_method(method).first_order:  # its damping is built into the ROM
         opts["xi"] = xi
     tracemalloc.start()
     try:
@@ -314,12 +314,12 @@ def compare_model(
         r = evaluate(model, rom, ref, k_eig=settings.k_eig, weights=settings.weights, J_full=J_full)
         poles = r.pop("_poles")
         r = {"method": method, **r, "build_s": build_s, "peak_mb": peak_mb}
-        if method == "balanced":
+        if isinstance(rom, StateSpaceROM):
             r["states"] = int(rom.n_states)
             r["hsv_discarded_sum"] = rom.info["hsv_discarded_sum"]
-        if method in ("partitioned", "craig_bampton"):
+        if get_method(method).needs_partition:  # the mode split over the subdomains
             r["n_modes"] = rom.info["n_modes"]
-        if method == "craig_bampton":
+        if "n_interface" in rom.info:
             r["n_interface"] = rom.info["n_interface"]
         runs.append(r)
         curves["frf"][(method, size)] = rom_frf(rom, ref.omega, ref.xi)
