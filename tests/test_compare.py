@@ -152,6 +152,8 @@ def test_compare_paper_end_to_end(tmp_path, capsys):
     got = {(r["method"], r["size"]) for r in runs}
     assert got == {
         ("partitioned", 4),
+        ("partitioned_refined", 4),
+        ("partitioned_refined", 10),
         ("modal", 4),
         ("modal_static", 4),
         ("guyan", 4),
@@ -181,7 +183,7 @@ def test_compare_paper_end_to_end(tmp_path, capsys):
     assert by["partitioned", 10]["step_max"] < by["partitioned", 4]["step_max"]
     assert by["balanced", 4]["states"] == 8
     assert {s["method"] for s in data["skipped"]} == {"craig_bampton", "guyan"}
-    assert (out / "compare.md").read_text().count("| 10 |") == 4
+    assert (out / "compare.md").read_text().count("| 10 |") == 5
     assert (out / "poles_4.png").stat().st_size > 0 and (out / "error_eig_err.png").exists()
     assert "| 4 | guyan |" in capsys.readouterr().out
 
@@ -390,3 +392,30 @@ def test_compare_needs_positive_damping(capsys, small):
     assert main(["compare", "paper", "--xi", "0", "--sizes", "4", "--no-plots", "-q"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "compare needs modal damping xi > 0" in err[0]
+
+
+def test_large_model_reference_matches_the_dense_one():
+    # issue 9 item 4: above COMPARE_MAX_DOF the reference is modal + static correction;
+    # on a model small enough for both, it must agree with the exact dense reference
+    from partcb import lattice_truss
+    from partcb.metrics import reference, sigma_max
+
+    model = lattice_truss(8, 4, 4)
+    n = model.n_dof
+    dofs = np.array([n - 1, n - 4])
+    B0 = sp.csr_matrix((np.ones(2), (dofs, [0, 1])), shape=(n, 2))
+    model = model.with_(B0=B0, S1=sp.csr_matrix(B0.T))
+    exact = reference(model, xi=0.02, dense=True)
+    big = reference(model, xi=0.02, dense=False, n_modes=120)
+    assert big.kind == "modal+static" and exact.kind == "dense"
+    assert np.allclose(big.omega2, exact.omega2[:120], rtol=1e-9)
+    frf = float(sigma_max(big.H - exact.H).max() / sigma_max(exact.H).max())
+    step = float(np.abs(big.y_step - exact.y_step).max() / np.abs(exact.y_step).max())
+    # the stated own error is an honest order of magnitude of the true one (measured:
+    # FRF 1.6e-4 true vs 1.7e-4 stated, step 2.0e-2 vs 1.1e-2, impulse 0.40 vs 0.22)
+    e = big.own_error
+    assert e["n_modes"] == 120
+    assert 1e-6 < frf <= 3 * e["frf"] and frf < 1e-3
+    assert step <= 3 * e["step"] and step < 0.05
+    imp = float(np.abs(big.y_impulse - exact.y_impulse).max() / np.abs(exact.y_impulse).max())
+    assert imp <= 3 * e["impulse"]

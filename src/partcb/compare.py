@@ -210,6 +210,9 @@ class CompareSettings:
     n_t: int = 1001
     band_modes: int = 10
     weights: LQGWeights = field(default_factory=LQGWeights)
+    #: Modes of the reference of a model above `COMPARE_MAX_DOF` DOF (default:
+    #: ``max(40, 2 max(sizes), 4 k_eig)``).
+    n_ref: int | None = None
 
     def __post_init__(self) -> None:
         check_xi(self.xi)
@@ -232,7 +235,9 @@ def compare_model(
     Parameters
     ----------
     model : StructuralModel
-        With B0 and S1/S2, at most `COMPARE_MAX_DOF` DOF. A C is replaced by the modal
+        With B0 and S1/S2. Up to `COMPARE_MAX_DOF` DOF the reference is the dense
+        eigen-decomposition; above, a modal + static-correction reference whose own
+        error is reported (`partcb.metrics.reference`). A C is replaced by the modal
         damping ``settings.xi`` (the same damping for every method).
     sizes : sequence of int
         Reduced sizes N_r (DOF; a first-order ROM of size N_r has 2 N_r states).
@@ -281,9 +286,11 @@ def compare_model(
         t_final=settings.t_final,
         n_t=settings.n_t,
         band_modes=settings.band_modes,
+        n_modes=settings.n_ref or max(40, 2 * max(int(s) for s in sizes), 4 * settings.k_eig),
+        solver=solver,
     )
     J_full = J_full_note = None
-    if model.n_dof <= FULL_DESIGN_MAX_DOF:
+    if ref.ss[0].shape[0] <= 2 * FULL_DESIGN_MAX_DOF:
         try:
             J_full = full_lqg_cost(ref, settings.weights)
         except LQG_ERRORS as exc:
@@ -342,6 +349,13 @@ def compare_model(
             "J_full": J_full,
             "J_full_note": J_full_note,
             "damping": damping_note,
+            "kind": ref.kind,
+            "own_error": ref.own_error,
+            "closed_loop_on": (
+                "the complete model"
+                if ref.kind == "dense"
+                else f"the {ref.omega2.size}-mode reference (its static part not in the loop)"
+            ),
         },
         "runs": runs,
         "skipped": skipped,

@@ -7,7 +7,7 @@ damped by the same modal ratio ``xi``), computed once; `eigen_metrics`,
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
@@ -25,8 +25,8 @@ from .response import (
     modal_response,
     rom_modal_system,
 )
-from .rom import ROM, StateSpaceROM
-from .solvers import factorize, is_rigid
+from .rom import ROM, StateSpaceROM, modal_state_space
+from .solvers import factorize, is_rigid, lowest_modes
 
 __all__ = [
     "COMPARE_MAX_DOF",
@@ -91,6 +91,14 @@ class Reference:
         `modal_form` of ``ss``.
     poles : ndarray
         Open-loop poles of the complete model.
+    kind : str
+        ``"dense"`` (all N modes, exact) or ``"modal+static"`` (above `COMPARE_MAX_DOF`:
+        the lowest ``omega2.size`` modes by shift-invert, plus the static response of the
+        truncated ones in the step response and FRF).
+    own_error : dict
+        For ``"modal+static"``: the reference's own error, estimated as the change of
+        its step response, impulse response and FRF from half as many modes (relative,
+        the metrics' norms); empty for ``"dense"``.
     """
 
     xi: float
@@ -108,6 +116,8 @@ class Reference:
     g0: float
     form: tuple
     poles: np.ndarray
+    kind: str = "dense"
+    own_error: dict = field(default_factory=dict)
 
 
 def modal_form(A, B, C) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -187,13 +197,22 @@ def reference(
     n_t: int = 1001,
     band_modes: int = 10,
     band_factor: float = 1.2,
+    n_modes: int | None = None,
+    solver: str = "auto",
+    dense: bool | None = None,
 ) -> Reference:
-    """The complete model's reference quantities (dense, small models only).
+    """The complete model's reference quantities.
+
+    Up to `COMPARE_MAX_DOF` DOF from the dense eigen-decomposition (exact). Above, a
+    high-fidelity modal reference: the lowest ``n_modes`` modes by shift-invert with the
+    fast factorization, plus the static response of the truncated modes
+    (``S1 K^-1 B0 - C1 Omega^-1 G``, one sparse solve) added to the step response and
+    the FRF; its own error is stated in ``own_error``.
 
     Parameters
     ----------
     model : StructuralModel
-        Needs B0 and S1/S2; at most `COMPARE_MAX_DOF` DOF.
+        Needs B0 and S1/S2.
     xi : float
         Modal damping ratio of every mode, ``0 < xi < 1`` (`check_xi`).
     t_final : float, optional
@@ -202,26 +221,35 @@ def reference(
         Number of time samples.
     band_modes, band_factor : int, float
         The FRF band is ``0 .. band_factor * omega_k`` with ``k = band_modes``.
+    n_modes : int, optional
+        Modes of a large model's reference (default ``max(40, 4 band_modes)``).
+    solver : str
+        Factorization back end of a large model's reference.
+    dense : bool, optional
+        Force the kind of reference (default: dense up to `COMPARE_MAX_DOF` DOF).
 
     Returns
     -------
     Reference
     """
     xi = check_xi(xi)
-    if model.n_dof > COMPARE_MAX_DOF:
-        raise ModelError(
-            f"compare needs the complete model's dense eigen-decomposition as reference; "
-            f"{model.n_dof} DOF is above the limit of {COMPARE_MAX_DOF}"
-        )
     if model.B0 is None or model.S1 is None:
         raise ModelError("compare needs actuators (B0) and sensors (S1/S2)")
-    (A, B, C, D), w2, Phi = full_state_space(model, xi)
+    if dense is None:
+        dense = model.n_dof <= COMPARE_MAX_DOF
+    if dense:
+        (A, B, C, D), w2, Phi = full_state_space(model, xi)
+    else:
+        n_ref = int(min(n_modes or max(40, 4 * band_modes), model.n_dof - 1))
+        w2, Phi = lowest_modes(model.K, model.M, n_ref, solver=solver)
     if is_rigid(w2[:1], w2[-1]).any():
         raise ModelError(
             "the complete model has rigid-body modes (omega^2 ~ 0): the responses, FRF "
             "and H2 norm of compare are not defined for a free-free structure"
         )
     modal = ModalSystem(w2, np.asarray((model.B0.T @ Phi).T), model.S1 @ Phi, model.S2 @ Phi)
+    if not dense:
+        (A, B, C, D) = modal_state_space(w2, modal.G, modal.C1, modal.C2, xi, None)
     res = np.linalg.norm(np.hstack([modal.C1, modal.C2]).reshape(-1, 2, w2.size), axis=(0, 1))
     res = res * np.linalg.norm(modal.G, axis=1)
     visible = res > 1e-8 * res.max()
@@ -230,7 +258,32 @@ def reference(
     t = np.linspace(0.0, float(t_final), int(n_t))
     k = min(band_modes, w2.size) - 1
     omega = frequency_grid(w2, band_factor * np.sqrt(w2[k]))
-    G0 = np.asarray(model.S1 @ factorize(model.K, name="K").solve(model.B0.toarray()))
+    F_K = factorize(model.K, solver=solver, name="K")
+    G0 = np.asarray(model.S1 @ F_K.solve(model.B0.toarray()))
+
+    def quantities(sys: ModalSystem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        y_s = modal_response(sys, t, kind="step", xi=xi)
+        y_i = modal_response(sys, t, kind="impulse", xi=xi)
+        H_ = frf_modal(sys, omega, xi)
+        if not dense:  # the truncated modes respond statically (exact as omega -> 0)
+            R = G0 - sys.C1 @ (sys.G / sys.omega2[:, None])
+            # all inputs at once, as the responses are
+            y_s = y_s + (t > 0)[:, None] * R.sum(axis=1)[None, :]
+            H_ = H_ + R[None, :, :]
+        return y_s, y_i, H_
+
+    y_step, y_impulse, H = quantities(modal)
+    own: dict = {}
+    if not dense:
+        ys2, yi2, H2 = quantities(modal.truncate(max(w2.size // 2, 1)))
+        own = {
+            "n_modes": int(w2.size),
+            "f_max_hz": float(np.sqrt(w2[-1]) / (2 * np.pi)),
+            "step": float(np.abs(y_step - ys2).max() / np.abs(y_step).max()),
+            "impulse": float(np.abs(y_impulse - yi2).max() / np.abs(y_impulse).max()),
+            "frf": float(sigma_max(H - H2).max() / sigma_max(H).max()),
+            "note": "change from half as many modes; impulse without the truncated modes",
+        }
     form = modal_form(A, B, C)
     return Reference(
         xi=float(xi),
@@ -240,14 +293,16 @@ def reference(
         ss=(A, B, C, D),
         visible=visible,
         t=t,
-        y_step=modal_response(modal, t, kind="step", xi=xi),
-        y_impulse=modal_response(modal, t, kind="impulse", xi=xi),
+        y_step=y_step,
+        y_impulse=y_impulse,
         omega=omega,
-        H=frf_modal(modal, omega, xi),
+        H=H,
         h2=float(np.sqrt(h2_inner(form, form))),
         g0=float(np.linalg.norm(G0, 2)),
         form=form,
         poles=form[0],
+        kind="dense" if dense else "modal+static",
+        own_error=own,
     )
 
 
