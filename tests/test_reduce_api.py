@@ -31,6 +31,11 @@ def truss_files(tmp_path_factory):
             ["--fmax-hz", "3", "--fmax-factor", "2", "--max-modes", "25"],
             {"fmax_hz": 3.0, "fmax_factor": 2.0, "max_modes": 25},
         ),
+        (["--modes", "40", "--tol", "0"], {"n_modes": 40, "tol": None}),
+        (
+            ["--modes", "40", "--tol", "1e-9", "--target-modes", "12"],
+            {"n_modes": 40, "tol": 1e-9, "n_target": 12},
+        ),
     ],
 )
 def test_reduce_equals_the_cli(truss_files, tmp_path, argv, kwargs):
@@ -43,9 +48,10 @@ def test_reduce_equals_the_cli(truss_files, tmp_path, argv, kwargs):
     )
     assert rc == 0
     cli = load_rom(out)
+    kwargs = {"tol": 1e-6, **kwargs}  # the CLI refines to 1e-6 unless told otherwise
     api = partcb.reduce(model, partition=part, solver="splu", **kwargs)
     # bit-identical: the CLI runs this very call
-    for key in ("K_red", "M_red", "B_red", "S1_red", "Phi", "omega2"):
+    for key in ("K_red", "M_red", "B_red", "S1_red", "Phi", "omega2", "error_bound"):
         assert np.array_equal(getattr(api, key), getattr(cli, key)), key
     assert api.info["budget"] == cli.info["settings"]["budget"]
     assert sum(api.info["budget"]["n_modes"]) == api.n_r - api.retained.size
