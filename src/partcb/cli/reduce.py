@@ -269,7 +269,9 @@ def _reduce(p: argparse.ArgumentParser):
                 max_steps=args.max_steps,
                 n_target=args.target_modes,
                 sturm=args.sturm,
-                refine_progress=None if args.quiet else _step_line,
+                # a line per step where a person watches (as the progress bars); the
+                # report says how many steps it took in any case
+                refine_progress=_step_line if not args.quiet and sys.stderr.isatty() else None,
                 **budget_kw,
             )
             times["reduce"] = time.perf_counter() - t0
