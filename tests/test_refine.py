@@ -128,3 +128,21 @@ def test_parallel_equals_serial(truss):
     assert np.array_equal(a.T, b.T)
     ra, rb = project(pt.model, a, method="p"), project(pt.model, b, method="p")
     assert np.array_equal(ra.error_bound, rb.error_bound)
+
+
+def test_thick_restart_keeps_the_answer(truss, monkeypatch):
+    import functools
+
+    import partcb.methods.partitioned as mp
+    from partcb.refine import refine_basis
+
+    pt, part, w, _ = truss
+    # a space of at most 55 vectors for 30 modal columns: restarted from step 2 on
+    monkeypatch.setattr(mp, "refine_basis", functools.partial(refine_basis, max_dim=55))
+    b = partitioned_basis(pt.model, part, [10, 20], tol=1e-10, n_target=10)
+    # (without restarts the space grows to 68 here)
+    assert b.info["refine"]["converged"] and b.info["refine"]["subspace_dim"] <= 55
+    rom = project(pt.model, b, method="p")
+    err = np.abs(rom.omega2[:10] - w[:10]) / w[:10]
+    assert err.max() <= 1e-9
+    assert np.all(err <= rom.error_bound[:10] + 1e-12)

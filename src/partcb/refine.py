@@ -152,6 +152,7 @@ def refine_basis(
     cutoff: float | None = None,
     max_steps: int = DEFAULT_MAX_STEPS,
     block: int | None = None,
+    max_dim: int | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> RefineResult:
     """Block Krylov refinement of the modal columns of a partitioned basis.
@@ -183,6 +184,10 @@ def refine_basis(
         Lowest Ritz vectors expanded per step (default: the targets and a guard band of
         half as many above them, at most ``len(q_cols)``); the certified ones among them
         are locked: they stay in the space but are not expanded again.
+    max_dim : int, optional
+        Most vectors the accumulated space holds (default ``4 len(q_cols) + 32``; never
+        fewer than ``len(q_cols)`` plus one block): beyond, it is restarted from its
+        lowest Ritz vectors (thick restart), so the memory stays at a few times that of T.
     progress : callable, optional
         Called as ``progress(step, largest_bound)`` after each step.
 
@@ -244,6 +249,14 @@ def refine_basis(
         W = _orthonormalise(W, S)
         if W.shape[1] == 0:
             break  # the space is invariant: nothing new to add
+        cap = max_dim or 4 * n_q + 32
+        if m + W.shape[1] > cap:
+            # thick restart: keep the lowest Ritz vectors' S parts (W is orthogonal to the
+            # old span, so to theirs too); the projections follow by small products
+            Z = Y[:m, : max(n_q, min(m, cap - W.shape[1]))]
+            Z = Z @ _svqb(S @ Z)
+            S = S @ Z
+            KSS, MSS, KSF, MSF = Z.T @ KSS @ Z, Z.T @ MSS @ Z, Z.T @ KSF, Z.T @ MSF
         KW, MW = K_oo @ W, M_oo @ W
         KSW, MSW = S.T @ KW, S.T @ MW
         KSS = np.block([[KSS, KSW], [KSW.T, W.T @ KW]])
