@@ -27,11 +27,28 @@ __all__ = [
 DIRECTIONS = ("UX", "UY", "UZ", "RX", "RY", "RZ")
 
 
+def _real_dtype(dtype: np.dtype, name: str) -> None:
+    """Refuse what a float conversion would silently change: complex, bool, text."""
+    if dtype.kind == "c":
+        raise ModelError(
+            f"{name} is complex; partcb models are real (give the real part explicitly "
+            "if the imaginary part is structural damping you mean to drop)"
+        )
+    if dtype.kind not in "iuf":
+        raise ModelError(f"{name} must hold real numbers, got an array of dtype {dtype}")
+
+
 def _as_csr(A, name: str) -> sp.csr_matrix:
     if sp.issparse(A):
+        _real_dtype(A.dtype, name)
         A = sp.csr_matrix(A, dtype=float)
     else:
-        A = np.asarray(A, dtype=float)
+        try:
+            arr = np.asarray(A)
+        except (ValueError, TypeError) as exc:  # ragged nested lists
+            raise ModelError(f"{name} is not a matrix of numbers: {exc}") from None
+        _real_dtype(arr.dtype, name)
+        A = arr.astype(float)
         if A.ndim == 1:
             A = A[:, None]
         if A.ndim != 2:
@@ -59,7 +76,9 @@ def _check_symmetric(A: sp.csr_matrix, name: str, rtol: float) -> None:
     if abs(D.data[k]) > rtol * scale:
         raise ModelError(
             f"{name} is not symmetric: max |{name} - {name}'| = {abs(D.data[k]):.3g} "
-            f"at ({D.row[k]}, {D.col[k]}), relative to max |{name}| = {scale:.3g}"
+            f"at ({D.row[k]}, {D.col[k]}) is {abs(D.data[k]) / scale:.2g} of max |{name}| = "
+            f"{scale:.3g}, above the symmetry tolerance {rtol:.2g} (raise symmetry_rtol "
+            "if that asymmetry is round-off of the exporter)"
         )
 
 
@@ -111,6 +130,13 @@ class StructuralModel:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        rtol = self.symmetry_rtol
+        if isinstance(rtol, bool) or not isinstance(rtol, (int, float, np.floating, np.integer)):
+            raise ModelError(f"symmetry_rtol must be a number, got {rtol!r}")
+        if not (0 <= float(rtol) < 1):
+            raise ModelError(f"symmetry_rtol must lie in [0, 1), got {rtol!r}")
+        if not isinstance(self.name, str):
+            raise ModelError(f"name must be a string, got {self.name!r}")
         for name, what in (("K", "stiffness"), ("M", "mass")):
             if getattr(self, name) is None:
                 raise ModelError(f"{name}, the {what} matrix, is required")
@@ -137,6 +163,13 @@ class StructuralModel:
         if np.any(dM < 0):
             i = int(np.argmin(dM))
             raise ModelError(f"M has a negative diagonal entry {dM[i]:.3g} at DOF {i}")
+        if not np.any(dM > 0):
+            # massless DOF are fine (their rows are condensed), a model without mass is not:
+            # a positive semi-definite M with a zero diagonal is zero
+            raise ModelError(
+                "M has no mass at all (its diagonal is zero): no DOF carries inertia, so the "
+                "model has no finite natural frequency; check the mass matrix file"
+            )
         dK = K.diagonal()
         if np.any(dK < 0):
             i = int(np.argmin(dK))

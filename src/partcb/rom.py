@@ -17,7 +17,7 @@ import scipy.sparse as sp
 
 from .errors import ModelError, SingularMatrixError, require
 from .model import StructuralModel
-from .solvers import fix_signs
+from .solvers import check_semidefinite, fix_signs, pencil_scale
 
 __all__ = [
     "Basis",
@@ -345,9 +345,13 @@ def project(
         w, Phi = sla.eigh(K_red, M_red)
     except np.linalg.LinAlgError:
         raise SingularMatrixError(
-            "the reduced mass matrix T'MT is not positive definite: the basis is rank "
-            "deficient (repeated or dependent vectors)"
+            "the reduced mass matrix T'MT is not positive definite: the basis has a "
+            "direction (almost) without mass, e.g. a massless retained DOF with every mode "
+            "of its subdomain kept; keep fewer modes or retain DOF that carry mass"
         ) from None
+    # the one definiteness test every back end and method shares: a reduced eigenvalue
+    # is a Rayleigh quotient of K, so a negative one proves K indefinite
+    check_semidefinite(w, pencil_scale(model.K, model.M), "the reduced stiffness T'KT")
     Phi = fix_signs(Phi)
     t2 = time.perf_counter()
     info = dict(basis.info)

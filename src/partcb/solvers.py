@@ -39,6 +39,9 @@ __all__ = [
     "available_solvers",
     "lowest_modes",
     "dense_modes",
+    "n_massive",
+    "pencil_scale",
+    "check_semidefinite",
     "fix_signs",
     "inertia",
     "mass_shift",
@@ -106,14 +109,21 @@ def _build_splu(
         except (RuntimeError, spla.MatrixRankWarning) as exc:
             raise SingularMatrixError(f"{name} is singular: {exc}") from None
     u = lu.U.diagonal()
-    if stats is not None and np.array_equal(lu.perm_r, lu.perm_c):
+    diagonal = np.array_equal(lu.perm_r, lu.perm_c)
+    if definite and not diagonal:
+        # An off-diagonal pivot hides the signs that tell definiteness (an indefinite K
+        # would pass on |U_ii|). Refactor once with diagonal pivoting forced, for the
+        # sign test only: the solves keep the threshold-pivoted factor, so the results
+        # of a positive definite A do not change.
+        _check_pivots(_diagonal_lu_pivots(A, name), name)
+    if stats is not None and diagonal:
         # diagonal pivots only: P A P' = L U = L D L' with D = diag(U), so the signs of U_ii
         # are the inertia (Sylvester); after an off-diagonal pivot they are not
         stats.update(n_pos=int(np.sum(u > 0)), n_neg=int(np.sum(u < 0)), n_perturbed=0)
     # With diagonal pivoting only (perm_r == perm_c) U_ii are the LDL' pivots, whose
     # signs tell definiteness; after an off-diagonal pivot only |U_ii| means something.
     if definite:
-        _check_pivots(u if np.array_equal(lu.perm_r, lu.perm_c) else np.abs(u), name)
+        _check_pivots(u if diagonal else np.abs(u), name)
     elif not np.all(np.isfinite(u)) or np.abs(u).min() <= PIVOT_RTOL * np.abs(u).max():
         raise SingularMatrixError(f"{name} is singular to working precision")
 
@@ -121,6 +131,24 @@ def _build_splu(
         return lu.solve(np.asfortranarray(B))
 
     return solve, lambda: int(lu.L.nnz + lu.U.nnz), None
+
+
+def _diagonal_lu_pivots(A: sp.spmatrix, name: str) -> np.ndarray:
+    """The LDL' pivots of ``A`` by SuperLU with diagonal pivoting forced (the sign test)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", spla.MatrixRankWarning)
+        try:
+            lu = spla.splu(
+                sp.csc_matrix(A),
+                permc_spec="MMD_AT_PLUS_A",
+                options={"SymmetricMode": True, "DiagPivotThresh": 0.0},
+            )
+        except (RuntimeError, spla.MatrixRankWarning):
+            # a zero diagonal pivot: singular or indefinite, never positive definite
+            return np.zeros(1)
+    if not np.array_equal(lu.perm_r, lu.perm_c):  # a zero diagonal forced a swap
+        return np.zeros(1)
+    return lu.U.diagonal()
 
 
 @functools.cache
@@ -452,8 +480,101 @@ def fix_signs(Phi: np.ndarray) -> np.ndarray:
     return Phi * s
 
 
-def dense_modes(K: np.ndarray, M: np.ndarray, k: int | None = None):
+def n_massive(M: sp.spmatrix) -> int:
+    """Number of DOF with mass: the rows of ``M`` that have a nonzero entry.
+
+    A massless DOF (a rotation without rotary inertia, a multiplier) has an empty row
+    and contributes no finite eigenvalue, so a pencil ``(K, M)`` has at most this many.
+    """
+    M = sp.csr_matrix(M)
+    M.eliminate_zeros()
+    return int(np.count_nonzero(np.diff(M.indptr)))
+
+
+def pencil_scale(K, M) -> float:
+    """A cheap size of the spectrum of ``(K, M)``: ``max K_jj / M_jj`` over the massive DOF."""
+    dK, dM = np.asarray(K.diagonal(), dtype=float), np.asarray(M.diagonal(), dtype=float)
+    massive = dM > 0
+    if not massive.any():
+        return float(np.abs(dK).max(initial=0.0))
+    return float(np.max(np.abs(dK[massive]) / dM[massive]))
+
+
+def check_semidefinite(
+    omega2: np.ndarray, scale: float, what: str = "K", rtol: float = RIGID_RTOL
+) -> None:
+    """Refuse eigenvalues of ``(K, M)`` below minus round-off: K is then indefinite.
+
+    ``what`` names the matrix whose pencil gave ``omega2`` (K itself, a principal block
+    of it, or a projection ``T'KT``): a negative eigenvalue of any of them is a negative
+    Rayleigh quotient of K, which a stiffness matrix cannot have.
+
+    ``rtol * scale`` is the round-off level (``scale``: the size of the spectrum).
+
+    Raises
+    ------
+    SingularMatrixError
+    """
+    w = np.asarray(omega2, dtype=float)
+    if w.size == 0:
+        return
+    scale = max(float(scale), float(np.abs(w).max()))
+    if w.min() < -rtol * scale:
+        raise SingularMatrixError(
+            f"K is not positive semi-definite: {what} has eigenvalue {w.min():.3g} "
+            f"(round-off level {rtol * scale:.1g}); a stiffness matrix has no negative "
+            "eigenvalue: check the element stiffnesses, their signs and the constraints"
+        )
+
+
+def _condensed_eigh(K: np.ndarray, M: np.ndarray, k: int | None):
+    """Finite eigenpairs of ``(K, M)`` with singular ``M``, by static condensation.
+
+    In the eigenbasis ``U = [U1, U0]`` of ``M`` (``U0``: its null space, the massless
+    directions; for a lumped M, the massless DOF) the massless coordinates have no
+    inertia, so ``y0 = -K00^-1 K01 y1`` and ``(K11 - K10 K00^-1 K01) y1 = w^2 D1 y1``.
+    Infinite eigenvalues (one per massless direction) are dropped.
+    """
+    m, U = np.linalg.eigh(0.5 * (M + M.T))
+    top = float(np.abs(m).max(initial=0.0))
+    if top == 0.0:
+        raise ModelError("M has no mass at all: every eigenvalue of the pencil is infinite")
+    if m.min() < -1e3 * np.finfo(float).eps * M.shape[0] * top:
+        raise SingularMatrixError(
+            f"M is not positive semi-definite: it has eigenvalue {m.min():.3g}; a mass "
+            "matrix has no negative eigenvalue"
+        )
+    heavy = m > 1e2 * np.finfo(float).eps * M.shape[0] * top
+    U1, U0 = U[:, heavy], U[:, ~heavy]
+    n1 = U1.shape[1]
+    if k is not None and k > n1:
+        raise ModelError(
+            f"asked for {k} modes, but only {n1} of the {M.shape[0]} DOF carry mass "
+            "(massless DOF have no finite frequency)"
+        )
+    Kt = U.T @ K @ U  # a dense n x n array: only tiny problems take this path
+    K11, K10, K00 = Kt[np.ix_(heavy, heavy)], Kt[np.ix_(heavy, ~heavy)], Kt[np.ix_(~heavy, ~heavy)]
+    try:
+        c = sla.cho_factor(K00)
+    except np.linalg.LinAlgError:
+        raise SingularMatrixError(
+            "the massless DOF are not held by stiffness (K restricted to them is singular or "
+            "indefinite): a DOF without mass and stiffness has no defined motion"
+        ) from None
+    G = sla.cho_solve(c, K10.T)  # y0 = -G y1
+    Kc = K11 - K10 @ G
+    sub = None if k is None else [0, k - 1]
+    w, Y1 = sla.eigh(0.5 * (Kc + Kc.T), np.diag(m[heavy]), subset_by_index=sub)
+    V = U1 @ Y1 - U0 @ (G @ Y1)
+    return w, V
+
+
+def dense_modes(K: np.ndarray, M: np.ndarray, k: int | None = None, name: str = "K"):
     """All (or the lowest ``k``) eigenpairs of a dense symmetric pencil ``(K, M)``.
+
+    A singular (positive semi-definite) ``M`` is handled by static condensation of its
+    massless directions: only the finite eigenpairs are returned, so without ``k`` there
+    are ``rank(M)`` of them.
 
     Returns
     -------
@@ -461,15 +582,20 @@ def dense_modes(K: np.ndarray, M: np.ndarray, k: int | None = None):
         Eigenvalues ``omega^2``, ascending.
     Phi : ndarray, shape (n, k)
         Mass-normalised eigenvectors, sign-fixed.
+
+    Raises
+    ------
+    SingularMatrixError
+        If K is indefinite (an eigenvalue below minus round-off).
     """
     n = K.shape[0]
-    k = n if k is None else k
     if k == 0:
         return np.zeros(0), np.zeros((n, 0))
     try:
-        w, V = sla.eigh(K, M, subset_by_index=[0, k - 1])
-    except np.linalg.LinAlgError as exc:
-        raise SingularMatrixError(f"mass matrix is not positive definite: {exc}") from None
+        w, V = sla.eigh(K, M, subset_by_index=None if k is None else [0, k - 1])
+    except np.linalg.LinAlgError:  # M is not positive definite: massless DOF
+        w, V = _condensed_eigh(K, M, k)
+    check_semidefinite(w, pencil_scale(K, M), name)
     return w, fix_signs(V)
 
 
@@ -510,11 +636,17 @@ def lowest_modes(
     n = K.shape[0]
     if k > n:
         raise ModelError(f"asked for {k} modes of {name}, which has only {n} DOF")
+    n_m = n_massive(M)
+    if k > n_m:
+        raise ModelError(
+            f"asked for {k} modes of {name}, but only {n_m} of its {n} DOF carry mass "
+            "(massless DOF have no finite frequency)"
+        )
     if k == 0:
         return np.zeros(0), np.zeros((n, 0))
     with _few_threads(n, solver if factor is None else factor.backend):
         if n <= DENSE_EIG_MAX or k >= n - 1:
-            return dense_modes(K.toarray(), M.toarray(), k)
+            return dense_modes(K.toarray(), M.toarray(), k, name=name)
         if factor is None:
             factor = factorize(K - shift * M if shift else K, solver=solver, name=name)
         # ARPACK in shift-invert mode asks for one solve per iteration (matvec on one
@@ -526,6 +658,7 @@ def lowest_modes(
         )
     order = np.argsort(w)
     w, V = w[order], V[:, order]
+    check_semidefinite(w, pencil_scale(K, M), name)
     V = V / np.sqrt(np.einsum("ij,ij->j", V, M @ V))
     return w, fix_signs(V)
 

@@ -148,10 +148,26 @@ def budget_explicit(
     n_modes = tuple(int(n) for n in n_modes)
     if len(n_modes) != len(blocks):
         raise ModelError(f"{len(n_modes)} mode counts given for {len(blocks)} subdomains")
-    for i, (n, (o, _)) in enumerate(zip(n_modes, blocks, strict=True)):
-        if n < 0 or n > o.size:
-            raise ModelError(f"subdomain {i} has {o.size} ordinary DOF; cannot keep {n} modes")
-    return ModeBudget(n_modes, "explicit", n_ordinary=tuple(o.size for o, _ in blocks))
+    cap = _capacity(model, blocks)
+    for i, (n, c) in enumerate(zip(n_modes, cap, strict=True)):
+        if n < 0 or n > c:
+            have = _dofs_text(c, blocks[i][0].size)
+            raise ModelError(f"subdomain {i} has {have}; cannot keep {n} modes")
+    return ModeBudget(n_modes, "explicit", n_ordinary=tuple(cap))
+
+
+def _capacity(model: StructuralModel, blocks) -> list[int]:
+    """Most fixed-interface modes of each subdomain: its ordinary DOF that carry mass.
+
+    A massless DOF (no row in ``m_i^o``) has no finite frequency, so it adds no mode.
+    """
+    return [solvers.n_massive(model.M[o][:, o]) for o, _ in blocks]
+
+
+def _dofs_text(n_massive: int, n: int) -> str:
+    if n_massive == n:
+        return f"{n} ordinary DOF"
+    return f"{n} ordinary DOF, {n_massive} of them with mass"
 
 
 class _Eig:
@@ -160,9 +176,9 @@ class _Eig:
     def __init__(self, model, blocks, solver, executor, progress):
         self.model, self.blocks = model, blocks
         self.solver, self.executor, self.progress = solver, executor, progress
-        self.n_o = [o.size for o, _ in blocks]
+        self.n_o = _capacity(model, blocks)
         self.res: list[tuple[np.ndarray, np.ndarray]] = [
-            (np.zeros(0), np.zeros((n, 0))) for n in self.n_o
+            (np.zeros(0), np.zeros((o.size, 0))) for o, _ in blocks
         ]
 
     def ensure(self, counts: Sequence[int]) -> None:
@@ -272,12 +288,13 @@ def budget_total(
     """
     total = int(total)
     blocks = _blocks(model, partition, retained)
-    n_o = [o.size for o, _ in blocks]
+    n_o = _capacity(model, blocks)
     if total < 0:
         raise ModelError(f"the number of modes must be non-negative, got {total}")
     if total > sum(n_o):
         raise ModelError(
-            f"cannot keep {total} modes: the subdomains have {sum(n_o)} ordinary DOF in all "
+            f"cannot keep {total} modes: the subdomains have {sum(n_o)} ordinary DOF with mass "
+            "in all "
             f"({', '.join(map(str, n_o))})"
         )
     eig = _Eig(model, blocks, solver, executor, progress)
@@ -353,7 +370,7 @@ def budget_band(
     cut_hz = factor * fmax_hz
     w_cut = (2 * np.pi * cut_hz) ** 2
     blocks = _blocks(model, partition, retained)
-    n_o = [o.size for o, _ in blocks]
+    n_o = _capacity(model, blocks)
     limit = [n if max_modes is None else min(n, int(max_modes)) for n in n_o]
     eig = _Eig(model, blocks, solver, executor, progress)
     k = _dense_first(n_o, [min(8, lim) for lim in limit])

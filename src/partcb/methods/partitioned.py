@@ -46,7 +46,7 @@ from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
 from ..refine import DEFAULT_MAX_STEPS, refine_basis, target_count
 from ..rom import Basis
-from ..solvers import Factor, factorize, lowest_modes, mass_shift
+from ..solvers import Factor, check_semidefinite, factorize, lowest_modes, mass_shift, n_massive
 
 __all__ = [
     "FreeFreeError",
@@ -151,8 +151,12 @@ def fixed_interface_modes(
     for i, n_q in enumerate(n_modes):
         d = partition.dofs(i)
         o, s = d[~is_s[d]], d[is_s[d]]
-        if n_q < 0 or n_q > o.size:
-            raise ModelError(f"subdomain {i} has {o.size} ordinary DOF; cannot keep {n_q} modes")
+        cap = n_massive(model.M[o][:, o])  # a massless DOF has no finite mode
+        if n_q < 0 or n_q > cap:
+            raise ModelError(
+                f"subdomain {i} has {o.size} ordinary DOF ({cap} with mass); "
+                f"cannot keep {n_q} modes"
+            )
         jobs.append((i, o, s, n_q))
     args = [(model.K[o][:, o], model.M[o][:, o], n_q, solver, shift) for _, o, _, n_q in jobs]
     if executor is None:
@@ -177,15 +181,24 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
             return F, np.zeros((K_oo.shape[0], 0)), 0.0
     except SingularMatrixError:
         pass
+    alpha = mass_shift(K_oo, M_oo)
+    shift = -alpha
+    try:
+        # singular (free-free) K_oo is positive definite once shifted; indefinite is not
+        F = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
+    except SingularMatrixError:
+        raise SingularMatrixError(
+            "K is not positive semi-definite: K_oo (K without the retained DOF) stays "
+            f"singular or indefinite after a mass shift alpha = {alpha:.3g}; a stiffness "
+            "matrix has no negative eigenvalue: check the element stiffnesses, their signs "
+            "and the constraints"
+        ) from None
     if free_free == "error":
         raise FreeFreeError(
             "K_oo (K without the retained DOF) is singular: the retained DOF do not restrain "
             "every rigid-body motion (a free-free structure). Use free_free='auto' "
             "for a mass-shifted factorization with rigid-body modes kept."
         )
-    alpha = mass_shift(K_oo, M_oo)
-    shift = -alpha
-    F = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
     # 6 rigid-body modes per free piece: retained DOF that cut the structure into several
     # floating pieces leave more, so ask for more modes until a non-null one shows up
     n = K_oo.shape[0]
@@ -418,6 +431,17 @@ def partitioned_basis(
         interior = Interior.build(
             model.K, model.M, o, s_dofs, F, shift, Psi_o=T[np.ix_(o, psi_cols)]
         )
+        if not interior.definite and shift == 0.0 and s_dofs.size:
+            # K_oo is positive definite, so K is semi-definite iff its Schur complement
+            # on the retained DOF (the Guyan stiffness) is (Haynsworth): refuse an
+            # indefinite K here rather than as a failed certificate
+            Ps = T[np.ix_(o, psi_cols)]
+            S = model.K[s_dofs][:, s_dofs].toarray() + model.K[s_dofs][:, o] @ Ps
+            ev = np.linalg.eigvalsh(0.5 * (S + S.T))
+            # round-off of the Schur complement is relative to K_ss, not to S
+            scale = float(np.abs(model.K.diagonal()[s_dofs]).max())
+            what = "the Guyan stiffness of K on the retained DOF"
+            check_semidefinite(ev, scale, what, rtol=1e-8)
         if not interior.definite:
             # K itself is singular although K_oo is not (free-free, the retained DOF
             # restrain the rigid-body motion): certify in the pencil K + alpha M, which
