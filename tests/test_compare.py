@@ -160,6 +160,8 @@ def test_compare_paper_end_to_end(tmp_path, capsys):
         ("modal", 10),
         ("modal_static", 10),
         ("balanced", 10),
+        ("partitioned_refined", 4),
+        ("partitioned_refined", 10),
     }  # Craig-Bampton needs 12 (8 interface + 4 actuator DOF); Guyan only at 4
     for r in runs:
         for key in (
@@ -181,7 +183,7 @@ def test_compare_paper_end_to_end(tmp_path, capsys):
     assert by["partitioned", 10]["step_max"] < by["partitioned", 4]["step_max"]
     assert by["balanced", 4]["states"] == 8
     assert {s["method"] for s in data["skipped"]} == {"craig_bampton", "guyan"}
-    assert (out / "compare.md").read_text().count("| 10 |") == 4
+    assert (out / "compare.md").read_text().count("| 10 |") == 5
     assert (out / "poles_4.png").stat().st_size > 0 and (out / "error_eig_err.png").exists()
     assert "| 4 | guyan |" in capsys.readouterr().out
 

@@ -440,7 +440,9 @@ def certificate_summary(error_bound: np.ndarray | None, refine: dict | None = No
         )
     n, tol = refine["n_target"], refine["tol"]
     head = f"refined in {refine['steps']} steps: "
-    if refine["converged"]:
+    if n == 0:  # no modal columns (no modes kept): nothing was refined
+        head += "no modal columns to refine"
+    elif refine["converged"]:
         head += f"lowest {n} modes certified <= {tol:.0e} (largest bound {eb[:n].max():.1e})"
     else:
         bad = refine["uncertified_modes"]

@@ -31,6 +31,7 @@ from .model import ModelError, StructuralModel
 from .response import ModalSystem, frf_full, frf_modal, mac
 from .rom import ReducedModel
 from .solvers import is_rigid, lowest_modes, mass_shift
+from .validate import integer, real
 
 __all__ = [
     "FULL_EIG_MAX",
@@ -305,8 +306,13 @@ def check_rom(
     resonances of both models by 0.5 %. The low-frequency error (below half the first
     elastic frequency) is where a missing static correction or a wrong ``T'B0`` shows.
     """
-    if int(n_freq) < 1:
-        raise ModelError(f"n_freq must be at least 1, got {n_freq}")
+    n_freq = integer(n_freq, "n_freq (FRF samples)", minimum=1)
+    k = integer(k, "k (modes compared)", minimum=1)
+    if band_hz is not None:
+        lo, hi = (real(f, "the FRF band [Hz]", lo=0.0) for f in band_hz)
+        if not hi > lo:
+            raise ModelError(f"the FRF band must run from low to high, got {band_hz}")
+        band_hz = (lo, hi)
     if not isinstance(rom, ReducedModel):
         raise ModelError(
             f"check needs a second-order ROM (mode shapes, T); a {rom.method} ROM is first order"

@@ -55,11 +55,12 @@ from .metrics import (
     rom_frf,
     rom_response,
 )
-from .model import StructuralModel, retained_dofs
+from .model import StructuralModel, parse_dofs, retained_dofs
 from .partition import Partition
 from .report import runs_table, write_outputs
 from .rom import ROM, StateSpaceROM
 from .solvers import factorize
+from .validate import integer, real
 
 __all__ = [
     "METHODS",
@@ -200,6 +201,18 @@ def _timed_reduce(model, method, xi, solver, options) -> tuple[ROM, float, float
     return rom, build_s, peak / 2**20
 
 
+def check_sizes(sizes: Sequence[int], n_dof: int, name: str = "sizes") -> list[int]:
+    """Reduced sizes of a comparison: a non-empty list of ints in ``1..n_dof - 1``."""
+    if isinstance(sizes, (str, int)) or not len(sizes):
+        raise ModelError(f"{name} must be a non-empty list of reduced sizes, got {sizes!r}")
+    return [
+        integer(
+            s, f"{name}: a reduced size of this {n_dof}-DOF model", minimum=1, maximum=n_dof - 1
+        )
+        for s in sizes
+    ]
+
+
 @dataclass(frozen=True)
 class CompareSettings:
     """Settings of a comparison (recorded in ``compare.json``)."""
@@ -213,6 +226,13 @@ class CompareSettings:
 
     def __post_init__(self) -> None:
         check_xi(self.xi)
+        integer(self.k_eig, "k_eig (modes compared)", minimum=1)
+        if self.t_final is not None:
+            real(self.t_final, "t_final (the response window [s])", lo=0.0, lo_open=True)
+        integer(self.n_t, "n_t (time samples)", minimum=2)
+        integer(self.band_modes, "band_modes", minimum=1)
+        if not isinstance(self.weights, LQGWeights):
+            raise ModelError(f"weights must be LQGWeights, got {self.weights!r}")
 
 
 def compare_model(
@@ -271,7 +291,10 @@ def compare_model(
         # method sees the same damping, the model's C is replaced by modal damping
         model = model.with_(C=None)
         damping_note += " (the model's C is ignored)"
-    retained = retained_dofs(model) if retained is None else np.unique(retained)
+    retained = retained_dofs(model) if retained is None else parse_dofs(model, retained)
+    sizes = check_sizes(sizes, model.n_dof)
+    if isinstance(methods, str) or not len(methods):
+        raise ModelError(f"methods must be a non-empty list of method names, got {methods!r}")
     for m in methods:
         if m not in METHODS:
             raise ModelError(f"unknown method {m!r}; known: {', '.join(METHODS)}")
@@ -293,7 +316,8 @@ def compare_model(
     curves.update(frf={}, step={}, poles={})
     curves["poles_open"] = ref.poles
     jobs = [(m, int(s)) for s in sizes for m in methods]
-    for method, size in progress(jobs) if progress else jobs:
+    loop = progress(jobs, desc="methods x sizes", unit="ROM") if progress else jobs
+    for method, size in loop:
         opts = method_options(
             method,
             size,
@@ -358,6 +382,7 @@ def compare_paper(
     settings: CompareSettings | None = None,
     solver: str = "auto",
     methods: Sequence[str] = METHODS,
+    progress: Callable | None = None,
     **truss_options,
 ) -> dict:
     """Every method on the paper's truss at the given sizes.
@@ -400,6 +425,7 @@ def compare_paper(
         methods=methods,
         settings=settings,
         solver=solver,
+        progress=progress,
     )
     if out is not None:
         res["files"] = write_outputs(res, out, plots)

@@ -15,6 +15,7 @@ __all__ = [
     "ModelFileError",
     "MissingExtraError",
     "SingularMatrixError",
+    "IndefiniteError",
     "FreeFreeError",
     "ExecutorError",
     "EXTRAS",
@@ -40,6 +41,10 @@ class MissingExtraError(PartcbError, ImportError):
 
 class SingularMatrixError(PartcbError, ArithmeticError):
     """A matrix that must be positive definite is singular or indefinite."""
+
+
+class IndefiniteError(SingularMatrixError):
+    """K has a negative eigenvalue (not merely singular): no shift or method can help."""
 
 
 class FreeFreeError(PartcbError, ValueError):

@@ -14,6 +14,7 @@ from scipy.optimize import linear_sum_assignment
 
 from .methods.balanced import pole_omega2
 from .metrics import Reference, match_modes
+from .validate import real
 
 __all__ = [
     "LQGWeights",
@@ -50,6 +51,11 @@ class LQGWeights:
     r_u: float = 1.0
     w: float = 1.0
     v: float = 1e-3
+
+    def __post_init__(self) -> None:
+        # a zero or negative weight gives no controller (or a Riccati failure later)
+        for name in ("q_y", "r_u", "w", "v"):
+            real(getattr(self, name), f"the LQG weight {name}", lo=0.0, lo_open=True)
 
 
 def lqg_design(A, B, C, weights: LQGWeights, g0: float):

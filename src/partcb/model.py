@@ -267,6 +267,12 @@ def parse_dofs(model: StructuralModel, spec: str | Iterable[int | str]) -> np.nd
     lookup: dict[str, int] | None = None
     out = []
     for item in items:
+        if isinstance(item, (bool, np.bool_)):
+            raise ModelError(f"a DOF is an index or a node:direction label, got {item!r}")
+        if isinstance(item, (float, np.floating)):
+            if not float(item).is_integer():
+                raise ModelError(f"DOF index {item!r} is not an integer")
+            item = int(item)
         if isinstance(item, (int, np.integer)) or (isinstance(item, str) and item.isdigit()):
             i = int(item)
             if not 0 <= i < n:

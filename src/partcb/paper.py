@@ -9,10 +9,12 @@ the reconstructed truss are reported, not hidden.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from .errors import ModelError
 from .methods import reduce
 from .partition import Partition
 from .response import (
@@ -368,7 +370,12 @@ def _figures(res: dict, out: Path, truss_options: dict) -> list[str]:
 
 
 def run_paper(
-    out: str | Path = "partcb-paper", *, plots: bool = True, rivals: bool = True, **truss_options
+    out: str | Path = "partcb-paper",
+    *,
+    plots: bool = True,
+    rivals: bool = True,
+    stage: Callable[[str], None] | None = None,
+    **truss_options,
 ) -> dict:
     """Run the paper's experiments and write results.json, summary.md and the figures.
 
@@ -380,6 +387,8 @@ def run_paper(
         Write the four PNG figures.
     rivals : bool
         Add the rival reductions (`partcb.compare`) to the summary.
+    stage : callable, optional
+        ``stage(text)`` at the start of each stage (the CLI prints it on stderr).
     **truss_options
         Geometry options of `partcb.truss.paper_truss`.
 
@@ -389,8 +398,13 @@ def run_paper(
         The results (as in results.json) plus ``summary_table`` (markdown).
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ModelError(f"{out} exists and is not a folder: give another output folder")
+    stage = stage or (lambda text: None)
+    stage("the four experiments (Figs. 3-6)")
     res = run_experiments(**truss_options)
+    # created only now: a failed run leaves no empty folder behind
+    out.mkdir(parents=True, exist_ok=True)
     claims = claims_table(res)
     res["claims"] = claims
     table = _markdown_table(
@@ -422,10 +436,13 @@ def run_paper(
         else:
             from .compare import compare_paper
 
+            stage("rival methods at N_r = 4, 10, 34")
             rv = compare_paper(sizes=(4, 10, 34), out=None, plots=False, **truss_options)
             res["rivals"] = rv["runs"]
             res["rivals_table"] = rv["table"]
             md += ["", "## Rival reductions at equal size", "", rv["table"]]
+    if plots:
+        stage("figures")
     figs = _figures(res, out, truss_options) if plots else []
     res["figures"] = figs
     curves = res.pop("_curves")

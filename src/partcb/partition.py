@@ -410,7 +410,8 @@ def partition_report(partition: Partition, model: StructuralModel) -> dict:
 def format_partition_report(report: dict) -> str:
     """A short text table of `partition_report` for the CLI."""
     lines = [
-        f"partition ({report['method']}): {report['n_subdomains']} subdomains, "
+        f"partition ({report['method']}): {report['n_subdomains']} "
+        f"subdomain{'' if report['n_subdomains'] == 1 else 's'}, "
         f"balance {report['balance']:.3f}, {report['n_boundary']} boundary DOF",
         "  subdomain     DOF   nodes  boundary",
     ]

@@ -88,6 +88,9 @@ def write_outputs(res: dict, out: str | Path, plots: bool = True) -> list[str]:
 def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool = True):
     """Write ``check.md``, ``check.json`` and (if ``plots``) ``frf.png``, ``mac.png``.
 
+    ``mac.png`` is written only where there is a MAC (T kept and the full modes
+    computed); the report's notices say why it is missing otherwise.
+
     Returns
     -------
     list of Path
@@ -99,7 +102,10 @@ def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool 
     files[0].write_text(report.to_markdown(), encoding="utf-8")
     files[1].write_text(json.dumps(report.to_dict(), indent=1), encoding="utf-8")
     if plots:
-        for name, fn in (("frf.png", plot_check_frf), ("mac.png", plot_mac)):
+        figs = [("frf.png", plot_check_frf)]
+        if report.mac is not None:  # no empty placeholder image
+            figs.append(("mac.png", plot_mac))
+        for name, fn in figs:
             ax = fn(report)  # constrained layout (plots.new_axes) places the colorbar
             ax.figure.savefig(out / name, dpi=120)
             files.append(out / name)

@@ -242,7 +242,7 @@ def frf_full(
         raise ModelError("the frequency response needs B0 and S1/S2")
     B = model.B0.toarray()
     out = np.empty((len(omega), model.n_outputs, model.n_inputs), dtype=complex)
-    loop = progress(omega) if progress else omega
+    loop = progress(omega, desc="full FRF", unit="freq") if progress else omega
     for k, w in enumerate(loop):
         # K - w^2 M is indefinite above the first resonance: factor it as such
         A = model.K - w**2 * model.M

@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from .errors import ModelError, SingularMatrixError, require
 from .model import StructuralModel
 from .solvers import check_semidefinite, fix_signs, pencil_scale
+from .validate import damping_ratios
 
 __all__ = [
     "Basis",
@@ -55,7 +56,7 @@ def modal_damping(
     ndarray, shape (n, n)
     """
     n = np.asarray(omega2).size
-    xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
+    xi = np.broadcast_to(np.asarray(damping_ratios(xi, n), dtype=float), (n,))
     D = np.diag(2 * xi * np.sqrt(np.clip(omega2, 0, None)))
     return D if C_modal is None else D + C_modal
 

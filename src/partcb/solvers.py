@@ -30,7 +30,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import ModelError, PartcbError, SingularMatrixError
+from .errors import IndefiniteError, ModelError, PartcbError, SingularMatrixError
 
 __all__ = [
     "SingularMatrixError",
@@ -520,7 +520,7 @@ def check_semidefinite(
         return
     scale = max(float(scale), float(np.abs(w).max()))
     if w.min() < -rtol * scale:
-        raise SingularMatrixError(
+        raise IndefiniteError(
             f"K is not positive semi-definite: {what} has eigenvalue {w.min():.3g} "
             f"(round-off level {rtol * scale:.1g}); a stiffness matrix has no negative "
             "eigenvalue: check the element stiffnesses, their signs and the constraints"
@@ -592,7 +592,8 @@ def dense_modes(K: np.ndarray, M: np.ndarray, k: int | None = None, name: str = 
     if k == 0:
         return np.zeros(0), np.zeros((n, 0))
     try:
-        w, V = sla.eigh(K, M, subset_by_index=None if k is None else [0, k - 1])
+        # the subset driver even for all n: the same LAPACK route as ever, the same bits
+        w, V = sla.eigh(K, M, subset_by_index=[0, (n if k is None else k) - 1])
     except np.linalg.LinAlgError:  # M is not positive definite: massless DOF
         w, V = _condensed_eigh(K, M, k)
     check_semidefinite(w, pencil_scale(K, M), name)

@@ -37,14 +37,48 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Python names in library messages -> what a CLI user types instead.
+FLAG_NAMES = {
+    "raise symmetry_rtol": "raise --symmetry-rtol",
+    "Use free_free='auto'": "Drop --no-free-free",
+}
+
+
+def _cli_message(exc: BaseException) -> str:
+    """One line: the library's message with its Python names in CLI terms."""
+    text = " ".join(str(exc).split())  # one line, whatever the message held
+    for name, flag in FLAG_NAMES.items():
+        text = text.replace(name, flag)
+    return text
+
+
+def _warning_line(command: str, quiet: bool):
+    """``warnings.showwarning`` for the CLI: one line on stderr, none under --quiet."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if not quiet:
+            print(f"partcb {command}: warning: {_cli_message(message)}", file=sys.stderr)
+
+    return show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``partcb`` command; returns the exit status."""
+    import warnings
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    with warnings.catch_warnings():
+        # a fallback notice is one line, not a source excerpt; --quiet silences it
+        warnings.showwarning = _warning_line(args.command, getattr(args, "quiet", False))
+        return _run(args)
+
+
+def _run(args) -> int:
     try:
         return int(args._run(args) or 0)
     except (PartcbError, OSError) as exc:
-        print(f"partcb {args.command}: error: {exc}", file=sys.stderr)
+        print(f"partcb {args.command}: error: {_cli_message(exc)}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:  # an optional extra is not installed
         extra = EXTRAS.get((exc.name or "").split(".")[0], "all")

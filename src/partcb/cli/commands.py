@@ -5,9 +5,18 @@ from __future__ import annotations
 import argparse
 
 from ..errors import ModelError
-from ..methods import METHOD_NAMES
+from ..methods import METHOD_NAMES, get_method
 from ..solvers import SOLVER_NAMES
-from .common import cli_partition, command, load_cli_model, model_options, progress
+from ..validate import integer, real
+from .common import (
+    check_out_dir,
+    cli_partition,
+    command,
+    load_cli_model,
+    model_options,
+    progress,
+    stage_line,
+)
 
 
 # --------------------------------------------------------------------------- paper
@@ -32,10 +41,12 @@ def _paper(p: argparse.ArgumentParser):
         "--no-plots", action="store_true", help="skip the PNG figures (faster, no matplotlib)"
     )
     p.add_argument("--no-rivals", action="store_true", help="skip the rival methods in the summary")
+    p.add_argument("--quiet", "-q", action="store_true", help="no stage lines on stderr")
 
     def run(args: argparse.Namespace) -> int:
         from ..paper import run_paper
 
+        check_out_dir(args.out)
         geometry = {
             "bay": args.bay,
             "width": args.width,
@@ -47,6 +58,7 @@ def _paper(p: argparse.ArgumentParser):
             args.out,
             plots=not args.no_plots,
             rivals=not args.no_rivals,
+            stage=stage_line(args),
             **{k: v for k, v in geometry.items() if v != defaults[k]},
         )
         print(res["summary_table"])
@@ -56,7 +68,8 @@ def _paper(p: argparse.ArgumentParser):
             print("\nRival reductions at equal size (partcb compare paper):\n")
             print(res["rivals_table"])
         figs = ", ".join(res["figures"])
-        print(f"\nwrote {args.out}/: results.json, summary.md" + (f", {figs}" if figs else ""))
+        files = "results.json, summary.md" + (f", {figs}" if figs else "")
+        print(f"\nwrote {args.out.rstrip('/')}/: {files}")
         return 0
 
     return run
@@ -87,6 +100,10 @@ def _check(p: argparse.ArgumentParser):
         from ..io import load_rom
         from ..report import write_check
 
+        integer(args.k, "--k", minimum=1)
+        integer(args.n_freq, "--n-freq", minimum=1)
+        if args.out:
+            check_out_dir(args.out)
         band = None
         if args.band_hz:
             try:
@@ -111,6 +128,8 @@ def _check(p: argparse.ArgumentParser):
         if args.out:
             files = write_check(rep, args.out, plots=not args.no_plots)
             print(f"wrote {', '.join(str(f) for f in files)}")
+            if rep.mac is None:
+                print("(no mac.png: the MAC needs T and the full modes, see the notices)")
         return 0
 
     return run
@@ -158,12 +177,14 @@ def _compare(p: argparse.ArgumentParser):
         from ..compare import (
             CompareSettings,
             LQGWeights,
+            check_sizes,
             compare_model,
             compare_paper,
         )
         from ..model import retained_dofs
         from ..report import write_outputs
 
+        check_out_dir(args.out)
         if args.source == "paper" and (args.model or args.stiffness or args.mass):
             raise ModelError("give either 'paper' or a model (--model / --stiffness --mass)")
         sizes = args.sizes or ("4,10,34" if args.source == "paper" else None)
@@ -174,6 +195,20 @@ def _compare(p: argparse.ArgumentParser):
         except ValueError:
             raise ModelError(f"--sizes takes integers such as 4,10,34, got {sizes!r}") from None
         methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+        if not methods:
+            raise ModelError("--methods: give at least one method")
+        for m in methods:
+            get_method(m)
+        # the library checks the same values; checked here under the flags' names first
+        real(args.xi, "--xi", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
+        integer(args.k, "--k", minimum=1)
+        if args.tf is not None:
+            real(args.tf, "--tf", lo=0.0, lo_open=True)
+        real(args.q_y, "--q-y", lo=0.0, lo_open=True)
+        if args.source == "paper":
+            sizes = check_sizes(
+                sizes, 84, "--sizes"
+            )  # the paper's truss has 84 DOF, whatever its bay
         settings = CompareSettings(
             xi=args.xi,
             k_eig=args.k,
@@ -188,6 +223,7 @@ def _compare(p: argparse.ArgumentParser):
                 settings=settings,
                 solver=args.solver,
                 methods=methods,
+                progress=progress(args),
             )
         else:
             from ..check import default_io
@@ -212,7 +248,7 @@ def _compare(p: argparse.ArgumentParser):
         print(res["table"])
         for s in res["skipped"]:
             print(f"  (no {s['method']} at N_r = {s['size']}: {s['reason']})")
-        print(f"\nwrote {args.out}/ ({', '.join(files)})")
+        print(f"\nwrote {args.out.rstrip('/')}/ ({', '.join(files)})")
         return 0
 
     return run

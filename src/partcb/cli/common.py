@@ -18,6 +18,8 @@ __all__ = [
     "say",
     "executor",
     "cli_partition",
+    "check_out_dir",
+    "stage_line",
 ]
 
 
@@ -45,6 +47,14 @@ def model_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--damping", metavar="FILE", help="viscous damping matrix C (optional)")
     g.add_argument("--inputs", metavar="FILE", help="input matrix B0, N x p (optional)")
     g.add_argument("--sensors", metavar="FILE", help="displacement sensor matrix S1, q x N")
+    g.add_argument(
+        "--symmetry-rtol",
+        type=float,
+        default=1e-10,
+        metavar="RTOL",
+        help="largest accepted max|A - A'| / max|A| of K, M, C (default 1e-10; exporters "
+        "writing both triangles in single precision need about 1e-6)",
+    )
 
 
 def load_cli_model(args: argparse.Namespace):
@@ -60,6 +70,7 @@ def load_cli_model(args: argparse.Namespace):
         damping=args.damping,
         inputs=args.inputs,
         sensors=args.sensors,
+        symmetry_rtol=args.symmetry_rtol,
     )
 
 
@@ -94,6 +105,31 @@ class Stages:
         """Remove the bar (safe to call once the work is done or failed)."""
         if self.bar is not None:
             self.bar.close()
+
+
+def check_out_dir(path: str, flag: str = "--out") -> None:
+    """Refuse an output folder that cannot be one, before any work is done."""
+    import os
+
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ModelError(f"{flag} {path}: exists and is not a folder; give a folder")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):  # one missing level is created, a wrong path is not
+        raise ModelError(f"{flag} {path}: no such folder {parent}")
+
+
+def stage_line(args: argparse.Namespace):
+    """``stage(text)``: one line per stage of a long command on stderr (off with --quiet)."""
+    import time
+
+    t0 = time.perf_counter()
+
+    def stage(text: str) -> None:
+        # like the progress bars: on a terminal, unless --quiet
+        if not getattr(args, "quiet", False) and sys.stderr.isatty():
+            print(f"[{time.perf_counter() - t0:5.1f} s] {text} ...", file=sys.stderr, flush=True)
+
+    return stage
 
 
 def say(args: argparse.Namespace, text: str) -> None:

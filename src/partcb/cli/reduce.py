@@ -10,6 +10,7 @@ from ..refine import DEFAULT_MAX_STEPS
 from ..solvers import SOLVER_NAMES
 from .common import (
     Stages,
+    check_out_dir,
     cli_partition,
     command,
     executor,
@@ -165,20 +166,30 @@ def _reduce(p: argparse.ArgumentParser):
         "--xi",
         default="0",
         metavar="XI",
-        help="modal damping ratio(s) of the state-space "
-        "A (0.02, or 0.01,0.02,... for the lowest modes, the last repeated)",
+        help="modal damping ratio(s) of the state-space A: one for every mode (e.g. 0.02), "
+        "or 0.01,0.02,... for the lowest modes, the last repeated (default 0: undamped A, "
+        "plus the projected --damping where given)",
     )
     o.add_argument("--save-T", action="store_true", help="store the basis T (N x N_r, dense)")
     o.add_argument("--check", action="store_true", help="also write the evidence report")
     o.add_argument(
         "--check-out",
         metavar="DIR",
-        help="folder of the report (default: OUT without extension + '-check')",
+        help="folder of the report (implies --check; default: OUT without extension + '-check')",
     )
     o.add_argument("--quiet", "-q", action="store_true", help="no report, no progress bars")
 
     def run(args: argparse.Namespace) -> int:
+        import os
+
         check_out_path(args.out)
+        if args.check_out:
+            args.check = True  # a report folder asks for the report
+        if args.check:  # every output checked before any work
+            args.check_out = args.check_out or os.path.splitext(args.out)[0] + "-check"
+            check_out_dir(args.check_out, "--check-out")
+        if args.subdomains < 1:
+            raise ModelError(f"--subdomains must be at least 1, got {args.subdomains}")
         parse_xi(args.xi, 1)  # bad values fail before any work
         if args.modes is not None:
             parse_modes(args.modes)
@@ -269,7 +280,8 @@ def _reduce(p: argparse.ArgumentParser):
                 max_steps=args.max_steps,
                 n_target=args.target_modes,
                 sturm=args.sturm,
-                refine_progress=None if args.quiet else _step_line,
+                # step lines where a terminal shows them, as the progress bars
+                refine_progress=None if args.quiet or not sys.stderr.isatty() else _step_line,
                 **budget_kw,
             )
             times["reduce"] = time.perf_counter() - t0
@@ -346,10 +358,11 @@ def _reduce(p: argparse.ArgumentParser):
         say(args, f"peak memory: {peak_rss_mb():.0f} MB (this process; workers apart)")
         say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
         if args.check:
-            out_dir = args.check_out or os.path.splitext(args.out)[0] + "-check"
+            out_dir = args.check_out
             rep = check_rom(model, rom, solver=args.solver, progress=progress(args))
-            write_check(rep, out_dir)
+            files = write_check(rep, out_dir)
             say(args, "\n" + rep.to_markdown())
-            say(args, f"wrote {out_dir}/ (check.md, check.json, frf.png, mac.png)")
+            names = ", ".join(os.path.basename(f) for f in files)
+            say(args, f"wrote {out_dir.rstrip('/')}/ ({names})")
 
     return run

@@ -219,6 +219,7 @@ def load_model(
     inputs: Any = None,
     sensors: Any = None,
     name: str | None = None,
+    symmetry_rtol: float | None = None,
 ) -> StructuralModel:
     """Read a structural model (Eq. 1 of the paper) from one model file or a set of matrix files.
 
@@ -238,7 +239,12 @@ def load_model(
         they replace or add to what the model file holds. A matrix object is used as it
         is.
     name : str, optional
-        Model name for reports (default: the file's stem, or the name the file stores).
+        Model name for reports (default: the name the model file stores or its stem;
+        for single-matrix files their names, ``"K.mtx + M.mtx"``).
+    symmetry_rtol : float, optional
+        Relative tolerance of the symmetry check of K, M and C (default: that of
+        `StructuralModel`, 1e-10); exporters that write both triangles in single
+        precision need about 1e-6.
 
     Returns
     -------
@@ -295,7 +301,10 @@ def load_model(
     if name is not None:
         extras["name"] = name
     elif "name" not in extras:
-        extras["name"] = stem(Path(files[0])) if files else "model"
+        # "K" (the stem of K.mtx) is no name for a model: the files' names say more
+        extras["name"] = " + ".join(Path(f).name for f in files) if files else "model"
+    if symmetry_rtol is not None:
+        extras["symmetry_rtol"] = symmetry_rtol
     try:
         return StructuralModel(**mats, **extras)
     except ModelError as exc:

@@ -18,9 +18,11 @@ from typing import Literal
 import numpy as np
 
 from ..errors import ModelError
-from ..model import StructuralModel
+from ..model import StructuralModel, parse_dofs
 from ..partition import Partition
 from ..rom import ROM, project
+from ..solvers import SOLVER_NAMES
+from ..validate import choice, mode_counts
 from .balanced import balanced_model
 from .budget import budgeted_basis
 from .modal import modal_basis, modal_static_basis
@@ -150,6 +152,16 @@ def reduce(
         partitioned method.
     """
     m = get_method(method)
+    # the one validation of the common options, for the API and the CLI alike
+    if not isinstance(model, StructuralModel):
+        raise ModelError(f"reduce needs a StructuralModel, got {type(model).__name__}")
+    n_modes = mode_counts(n_modes)
+    if retained is not None:
+        retained = parse_dofs(model, retained)
+    choice(solver, "solver", SOLVER_NAMES)
+    choice(free_free, "free_free", ("auto", "error"))
+    if partition is not None and not isinstance(partition, Partition):
+        raise ModelError(f"partition must be a Partition, got {type(partition).__name__}")
     if m.needs_partition and partition is None:
         raise ModelError(f"the {m.name} method needs a partition")
     if m.free_free:

@@ -41,7 +41,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..certify import Interior, ritz_bounds, sturm_check, sturm_shift
-from ..errors import FreeFreeError, ModelError, SingularMatrixError
+from ..errors import FreeFreeError, IndefiniteError, ModelError, SingularMatrixError
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
 from ..refine import DEFAULT_MAX_STEPS, refine_basis, target_count
@@ -61,6 +61,9 @@ __all__ = [
 
 #: Most zero-energy modes of K_oo searched for (6 per floating piece); more means mechanisms.
 MAX_NULL = 64
+
+#: How error messages name a subdomain's interior block.
+SUB_NAME = "k_i^o (a subdomain's block of K)"
 
 #: Right-hand sides per block solve for T (PARDISO reaches its per-vector speed by ~32-64).
 SOLVE_BLOCK = 64
@@ -101,12 +104,14 @@ def subdomain_eig(K_i: sp.spmatrix, M_i: sp.spmatrix, n_q: int, solver: str, shi
     Module-level so that process pools and Dask can ship it.
     """
     try:
-        return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name="k_i^o")
+        return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name=SUB_NAME)
+    except IndefiniteError:
+        raise  # indefinite, not floating: no shift helps
     except SingularMatrixError:
         if shift < 0:
             raise
     # a floating subdomain (k_i^o singular although K_oo is not): shift below zero
-    return lowest_modes(K_i, M_i, n_q, solver=solver, shift=-mass_shift(K_i, M_i), name="k_i^o")
+    return lowest_modes(K_i, M_i, n_q, solver=solver, shift=-mass_shift(K_i, M_i), name=SUB_NAME)
 
 
 def fixed_interface_modes(
@@ -187,7 +192,7 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
         # singular (free-free) K_oo is positive definite once shifted; indefinite is not
         F = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
     except SingularMatrixError:
-        raise SingularMatrixError(
+        raise IndefiniteError(
             "K is not positive semi-definite: K_oo (K without the retained DOF) stays "
             f"singular or indefinite after a mass shift alpha = {alpha:.3g}; a stiffness "
             "matrix has no negative eigenvalue: check the element stiffnesses, their signs "
