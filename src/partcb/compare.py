@@ -354,6 +354,12 @@ def compare_model(
         curves["frf"][(method, size)] = rom_frf(rom, ref.omega, ref.xi)
         curves["step"][(method, size)] = rom_response(rom, ref.t, "step", ref.xi)
         curves["poles"][(method, size)] = poles
+    if not runs:  # an empty report is no answer
+        why = "; ".join(f"{s['method']} at {s['size']}: {s['reason']}" for s in skipped[:3])
+        raise ModelError(
+            f"no method has a reduced model of the sizes asked for ({why}"
+            + (" ...)" if len(skipped) > 3 else ")")
+        )
     return {
         "model": {"name": model.name, "n_dof": model.n_dof, "n_retained": int(retained.size)},
         "settings": jsonable(asdict(settings)),

@@ -82,6 +82,20 @@ def _check_symmetric(A: sp.csr_matrix, name: str, rtol: float) -> None:
         )
 
 
+#: Largest magnitudes of K and M must lie in [1/SCALE_MAX, SCALE_MAX]: beyond, omega^2 =
+#: K/M or the squares in norms and residuals overflow or underflow double precision.
+SCALE_MAX = 1e100
+
+
+def _check_scale(A: sp.csr_matrix, name: str) -> None:
+    top = float(np.abs(A.data).max(initial=0.0))
+    if top and not (1 / SCALE_MAX <= top <= SCALE_MAX):
+        raise ModelError(
+            f"the largest entry of {name} is {top:.3g}, outside [{1 / SCALE_MAX:.0e}, "
+            f"{SCALE_MAX:.0e}]: eigenvalues and norms would overflow; rescale the units"
+        )
+
+
 @dataclass(frozen=True, eq=False)
 class StructuralModel:
     """Second-order structural control model, Eq. (1) of the paper.
@@ -159,6 +173,8 @@ class StructuralModel:
             A = getattr(self, name)
             if A is not None:
                 _check_symmetric(A, name, self.symmetry_rtol)
+        for name in ("K", "M"):
+            _check_scale(getattr(self, name), name)
         dM = self.M.diagonal()
         if np.any(dM < 0):
             i = int(np.argmin(dM))

@@ -19,12 +19,19 @@ from .common import COMMANDS
 __all__ = ["main", "build_parser"]
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr and exit status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} -h)\n")
+
+
 # ---------------------------------------------------------------- entry point
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``partcb`` command."""
     from ..version import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="partcb",
         description="Partitioned Craig-Bampton model reduction for structural control "
         "(Liu & Onoda).",
