@@ -129,6 +129,9 @@ def test_read_dof_file_with_labels_and_vectors(tmp_path, lattice):
         "dof subdomain\n" + "".join(f"{labels[i] if i % 2 else i} {s}\n" for i, s in enumerate(sub))
     )
     assert np.array_equal(read_partition_file(f, lattice).subdomain, sub)
+    # headerless 'dof,subdomain' lines are read as such
+    f.write_text("".join(f"{i},{s}\n" for i, s in enumerate(sub)))
+    assert np.array_equal(read_partition_file(f, lattice).subdomain, sub)
     np.save(tmp_path / "v.npy", sub)
     assert np.array_equal(read_partition_file(tmp_path / "v.npy", lattice).subdomain, sub)
     per_node = np.arange(63) % 2

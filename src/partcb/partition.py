@@ -249,7 +249,7 @@ def read_partition_file(path: str | os.PathLike, model: StructuralModel) -> Part
       node (length = number of nodes, in ascending node id);
     - text/CSV with a header line ``node,subdomain`` or ``dof,subdomain`` (separator:
       comma, semicolon or blanks) followed by ``id number`` pairs; a ``dof`` may be an
-      index or a ``node:direction`` label;
+      index or a ``node:direction`` label; without a header, pairs are ``dof,subdomain``;
     - text with one integer per line and no header: a vector as for ``.npy``.
 
     ``#`` starts a comment. Subdomain numbers may start at 0 or at 1; every number
@@ -289,7 +289,8 @@ def read_partition_file(path: str | os.PathLike, model: StructuralModel) -> Part
     if not rows:
         raise ModelError(f"partition file {name}: empty")
     m = _HEADER.match(rows[0][1])
-    if m is None:
+    pairs = len([p for p in re.split(r"[,;\s]+", rows[0][1]) if p]) == 2
+    if m is None and not pairs:
         vals = []
         for k, ln in rows:
             if not re.fullmatch(r"[+-]?\d+", ln):
@@ -299,9 +300,11 @@ def read_partition_file(path: str | os.PathLike, model: StructuralModel) -> Part
                 )
             vals.append(int(ln))
         return _from_vector(np.asarray(vals, dtype=np.int64), model, vertex, nv, name)
-    kind = m.group(1).lower()
+    # headerless two-column lines are the natural 'dof subdomain' pairs
+    kind = m.group(1).lower() if m is not None else "dof"
+    data = rows[1:] if m is not None else rows
     ids, subs = [], []
-    for k, ln in rows[1:]:
+    for k, ln in data:
         parts = [p for p in re.split(r"[,;\s]+", ln) if p]
         if len(parts) != 2 or not re.fullmatch(r"[+-]?\d+", parts[1]):
             raise ModelError(
@@ -312,7 +315,7 @@ def read_partition_file(path: str | os.PathLike, model: StructuralModel) -> Part
     subs = _subdomain_numbers(np.asarray(subs, dtype=np.int64), f"partition file {name}")
     sub = np.full(model.n_dof, -1, dtype=np.int64)
     if kind == "dof":
-        for (k, _), item, s in zip(rows[1:], ids, subs, strict=True):
+        for (k, _), item, s in zip(data, ids, subs, strict=True):
             try:
                 (i,) = parse_dofs(model, [item])
             except ModelError as exc:
@@ -326,7 +329,7 @@ def read_partition_file(path: str | os.PathLike, model: StructuralModel) -> Part
                 f"partition file {name}: the model has no node numbers; use 'dof,subdomain'"
             )
         node_sub: dict[int, int] = {}
-        for (k, _), item, s in zip(rows[1:], ids, subs, strict=True):
+        for (k, _), item, s in zip(data, ids, subs, strict=True):
             if not re.fullmatch(r"[+-]?\d+", item):
                 raise ModelError(f"partition file {name}, line {k}: bad node id {item!r}")
             nd = int(item)

@@ -252,3 +252,37 @@ def _compare(p: argparse.ArgumentParser):
         return 0
 
     return run
+
+
+# ------------------------------------------------------------------------- example
+@command("example", "write the paper's 84-DOF space truss as model files to try partcb on")
+def _example(p: argparse.ArgumentParser):
+    p.epilog = (
+        "Writes truss.npz (the model with node labels, B0 = the four tip forces as one "
+        "input, S1 = B0') and the single matrices K.mtx, M.mtx, B0.mtx, S1.mtx, so that every "
+        "example of the README runs as written."
+    )
+    p.add_argument("--out", default=".", metavar="DIR", help="folder (default: here)")
+    p.add_argument("--quiet", "-q", action="store_true", help="print nothing")
+
+    def run(args: argparse.Namespace) -> int:
+        import os
+
+        from ..io import save_matrix, save_model
+        from ..truss import paper_truss
+
+        check_out_dir(args.out)
+        os.makedirs(args.out, exist_ok=True)
+        model = paper_truss().model
+        files = [save_model(model, os.path.join(args.out, "truss.npz"))]
+        for role in ("K", "M", "B0", "S1"):
+            files.append(save_matrix(getattr(model, role), os.path.join(args.out, f"{role}.mtx")))
+        if not args.quiet:
+            print(
+                f"wrote {', '.join(f.name for f in files)} in {args.out.rstrip('/') or '/'}/ "
+                f"({model.n_dof} DOF, DOF 0-{model.n_dof - 1}, labels node:UX/UY/UZ, "
+                f"B0 = the four tip forces, {model.n_inputs} input)"
+            )
+        return 0
+
+    return run
