@@ -27,7 +27,50 @@ __all__ = [
     "plot_frf",
     "plot_poles",
     "compare_figures",
+    "method_style",
+    "METRIC_LABELS",
 ]
+
+#: Line styles of the methods, in `METHOD_NAMES` order: with the colour they tell apart
+#: curves that coincide (at N_r = 4 the partitioned ROM is Guyan condensation).
+_LINESTYLES = ("-", "--", "-.", ":", (0, (5, 1, 1, 1)), (0, (1, 1)), (0, (8, 2)))
+_MARKERS = ("o", "s", "^", "v", "D", "x", "P")
+
+#: Axis labels of the compare metrics (keys of `partcb.metrics`).
+METRIC_LABELS = {
+    "eig_err": "largest relative eigenvalue error, lowest k modes",
+    "step_max": "step response error, max |y - y_ref| / max |y_ref|",
+    "frf_err": r"relative $H_\infty$ FRF error",
+}
+
+#: How the paper's labels name partcb's methods (DS: modal truncation, SRM: partitioned).
+PAPER_METHODS = {"DS": "modal", "SRM": "partitioned"}
+
+
+def method_style(method: str | None) -> dict:
+    """Colour, line style and marker of a method, the same in every figure.
+
+    ``None`` is the complete (reference) model: black, solid, thick.
+    """
+    if method is None:
+        return {"color": "k", "ls": "-", "marker": None, "lw": 2.0}
+    k = METHOD_NAMES.index(method)
+    return {
+        "color": f"C{k}",
+        "ls": _LINESTYLES[k % len(_LINESTYLES)],
+        "marker": _MARKERS[k % len(_MARKERS)],
+        "lw": 1.3,
+    }
+
+
+def _paper_method(label: str) -> str | None:
+    """The method of a paper-style label ("DS34", "SRM34 refined"); None for the exact one."""
+    if "exact" in label:
+        return None
+    for prefix, method in PAPER_METHODS.items():
+        if label.startswith(prefix):
+            return method + ("_refined" if "refined" in label else "")
+    raise ValueError(f"no method for the curve label {label!r}")
 
 
 def new_axes(figsize=(6.4, 4.4)):
@@ -103,11 +146,10 @@ def response_plot(
     Axes
     """
     ax = ax or new_axes()
-    styles = ["-", "--", "-.", ":"]
-    for k, (label, y) in enumerate(curves.items()):
-        ax.plot(
-            t * 1e3, np.asarray(y) * scale, styles[k % 4], lw=1.6 if k == 0 else 1.2, label=label
-        )
+    for label, y in curves.items():
+        st = method_style(_paper_method(label))
+        ax.plot(t * 1e3, np.asarray(y) * scale, color=st["color"], ls=st["ls"], lw=st["lw"],
+                label=label)  # fmt: skip
     ax.set_xlabel("time [ms]")
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
@@ -150,12 +192,13 @@ def response_figure(
     top.set_xlabel("")
     items = list(curves.items())
     ref_label, ref = items[0]
-    for k, (label, y) in enumerate(items[1:], 1):
+    for label, y in items[1:]:
+        st = method_style(_paper_method(label))
         bot.plot(
             t * 1e3,
             (np.asarray(y) - ref) * scale,
-            ["-", "--", "-.", ":"][k % 4],
-            color=f"C{k}",
+            color=st["color"],
+            ls=st["ls"],
             label=f"{label} - {ref_label}",
         )
     bot.axhline(0, color="0.5", lw=0.8)
@@ -183,9 +226,10 @@ def balance_plot(r: np.ndarray, eps: Mapping[str, np.ndarray], *, ax=None, title
     Axes
     """
     ax = ax or new_axes()
-    for k, (label, e) in enumerate(eps.items()):
+    for label, e in eps.items():
         e = np.broadcast_to(np.asarray(e, dtype=float), np.shape(r))
-        ax.semilogy(r, e, "o-" if k == 0 else "--", ms=3, label=label)
+        st = method_style(_paper_method(label))
+        ax.semilogy(r, e, color=st["color"], ls=st["ls"], marker=st["marker"], ms=3, label=label)
     ax.set_xlabel(r"balance index $r = (n_{2q} + n_{2s}) / N_r$")
     ax.set_ylabel(r"cumulative error $\varepsilon = \int_0^{T_f}|u_a - u_a^{DS84}|\,dt$ [m s]")
     ax.grid(alpha=0.3, which="both")
@@ -258,7 +302,8 @@ def truss_plot(
     ax.set_ylabel("y [m]")
     ax.set_zlabel("z [m]")
     ax.set_box_aspect(np.ptp(coords, axis=0) + 0.3 * np.ptp(coords, axis=0).max())
-    fig.legend(loc="lower center", fontsize=8, ncols=2)
+    # outside the axes: constrained layout makes room, so the x label is not covered
+    fig.legend(loc="outside lower center", fontsize=8, ncols=2)
     if title:
         ax.set_title(title)
     return ax
@@ -289,7 +334,7 @@ def plot_check_frf(report, ax=None, *, output: int = 0, input: int = 0):
     ax.semilogy(f, np.abs(report.H_full[:, output, input]), "k-", lw=1.5, label="full")
     ax.semilogy(f, np.abs(report.H_rom[:, output, input]), "r--", lw=1.0, label="reduced")
     ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel(f"|H| (output {output}, input {input})")
+    ax.set_ylabel(f"|H| [sensor unit / input unit; m/N in SI] (output {output}, input {input})")
     ax.set_title(f"FRF, undamped: N = {report.n_full} vs N_r = {report.n_r}")
     ax.legend()
     ax.grid(True, which="both", alpha=0.3)
@@ -329,7 +374,7 @@ def plot_mac(report, ax=None):
 def plot_errors(runs: Sequence[Mapping], metric: str = "eig_err", *, ax=None):
     """Error ``metric`` vs reduced size, one line per method (log scale)."""
     ax = ax or new_axes()
-    for k, m in enumerate(METHOD_NAMES):
+    for m in METHOD_NAMES:
         rs = sorted(
             (r for r in runs if r["method"] == m and r.get(metric) is not None),
             key=lambda r: r["size"],
@@ -338,12 +383,11 @@ def plot_errors(runs: Sequence[Mapping], metric: str = "eig_err", *, ax=None):
             ax.semilogy(
                 [r["size"] for r in rs],
                 [max(r[metric], 1e-16) for r in rs],
-                "o-",
-                color=f"C{k}",
                 label=m,
+                **method_style(m),
             )
     ax.set_xlabel("reduced size N_r")
-    ax.set_ylabel(metric.replace("_", " "))
+    ax.set_ylabel(METRIC_LABELS.get(metric, metric.replace("_", " ")), fontsize="small")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
     return ax
@@ -361,10 +405,11 @@ def plot_frf(
     ax = ax or new_axes()
     f = omega / (2 * np.pi)
     ax.semilogy(f, sigma_max(H_ref), color="k", lw=2.0, label="complete model")
-    for k, (label, H) in enumerate(curves.items()):
-        ax.semilogy(f, sigma_max(H), color=f"C{k}", lw=1.0, label=label)
+    for label, H in curves.items():
+        st = method_style(label)
+        ax.semilogy(f, sigma_max(H), color=st["color"], ls=st["ls"], lw=st["lw"], label=label)
     ax.set_xlabel("frequency [Hz]")
-    ax.set_ylabel(r"$\sigma_{max}(H)$")
+    ax.set_ylabel(r"$\sigma_{max}(H)$ [sensor unit / input unit; m/N in SI]")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small")
@@ -383,9 +428,11 @@ def plot_poles(
     if open_loop is not None:
         p = open_loop[open_loop.imag >= 0]
         ax.plot(p.real, p.imag, "o", mfc="none", color="k", ms=6, label="open loop (complete)")
-    for k, (label, p) in enumerate(poles.items()):
+    for label, p in poles.items():
         p = p[p.imag >= 0]
-        ax.plot(p.real, p.imag, "x", color=f"C{k}", ms=4, label=label)
+        st = method_style(label)
+        ax.plot(p.real, p.imag, st["marker"], mfc="none", color=st["color"], ms=4, ls="",
+                label=label)  # fmt: skip
     ax.axvline(0.0, color="r", lw=0.8)
     ax.set_xscale("symlog", linthresh=1e-3)
     ax.set_xlabel("Re(s) [1/s]")
@@ -402,7 +449,7 @@ def compare_figures(res: Mapping, out: Path) -> list[str]:
     runs = res["runs"]
     for metric in ("eig_err", "step_max", "frf_err"):
         ax = plot_errors(runs, metric, ax=new_axes())
-        ax.set_title(f"{metric.replace('_', ' ')} vs reduced size")
+        ax.set_title(f"{METRIC_LABELS.get(metric, metric)} vs reduced size", fontsize="small")
         save(ax, out / f"error_{metric}.png")
         names.append(f"error_{metric}.png")
     c = res["_curves"]
