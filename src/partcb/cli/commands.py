@@ -200,7 +200,6 @@ def _compare(p: argparse.ArgumentParser):
         for m in methods:
             get_method(m)
         # the library checks the same values; checked here under the flags' names first
-        real(args.xi, "--xi", lo=0.0, hi=1.0, lo_open=True, hi_open=True)
         integer(args.k, "--k", minimum=1)
         if args.tf is not None:
             real(args.tf, "--tf", lo=0.0, lo_open=True)
