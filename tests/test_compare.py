@@ -162,6 +162,8 @@ def test_compare_paper_end_to_end(tmp_path, capsys):
         ("modal", 10),
         ("modal_static", 10),
         ("balanced", 10),
+        ("partitioned_refined", 4),
+        ("partitioned_refined", 10),
     }  # Craig-Bampton needs 12 (8 interface + 4 actuator DOF); Guyan only at 4
     for r in runs:
         for key in (

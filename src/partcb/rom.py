@@ -17,7 +17,8 @@ import scipy.sparse as sp
 
 from .errors import ModelError, SingularMatrixError, require
 from .model import StructuralModel
-from .solvers import fix_signs
+from .solvers import check_semidefinite, fix_signs, pencil_scale
+from .validate import damping_ratios
 
 __all__ = [
     "Basis",
@@ -55,7 +56,7 @@ def modal_damping(
     ndarray, shape (n, n)
     """
     n = np.asarray(omega2).size
-    xi = np.broadcast_to(np.asarray(xi, dtype=float), (n,))
+    xi = np.broadcast_to(np.asarray(damping_ratios(xi, n), dtype=float), (n,))
     D = np.diag(2 * xi * np.sqrt(np.clip(omega2, 0, None)))
     return D if C_modal is None else D + C_modal
 
@@ -345,9 +346,13 @@ def project(
         w, Phi = sla.eigh(K_red, M_red)
     except np.linalg.LinAlgError:
         raise SingularMatrixError(
-            "the reduced mass matrix T'MT is not positive definite: the basis is rank "
-            "deficient (repeated or dependent vectors)"
+            "the reduced mass matrix T'MT is not positive definite: the basis has a "
+            "direction (almost) without mass, e.g. a massless retained DOF with every mode "
+            "of its subdomain kept; keep fewer modes or retain DOF that carry mass"
         ) from None
+    # the one definiteness test every back end and method shares: a reduced eigenvalue
+    # is a Rayleigh quotient of K, so a negative one proves K indefinite
+    check_semidefinite(w, pencil_scale(model.K, model.M), "the reduced stiffness T'KT")
     Phi = fix_signs(Phi)
     t2 = time.perf_counter()
     info = dict(basis.info)
