@@ -40,6 +40,9 @@ import scipy.sparse as sp
 from .errors import CertificateError
 from .solvers import Factor, inertia
 
+#: Largest relative distance of the Sturm shift above the last mode it confirms.
+SIGMA_MAX_REL = 0.05
+
 __all__ = [
     "Interior",
     "CertificateError",
@@ -371,7 +374,10 @@ def sturm_shift(omega2: np.ndarray, lower: np.ndarray, n: int) -> float:
     Returns
     -------
     float
-        ``sigma`` in the middle of the gap (geometric mean where both ends are positive).
+        ``sigma`` in the middle of the gap (geometric mean where both ends are positive),
+        at most `SIGMA_MAX_REL` above ``omega2[n-1]``: the next reduced eigenvalue may be
+        far above the next exact one (a mode the ROM misses), and a shift close to mode
+        n still proves the index of modes 1..n if none is missing there.
     """
     if not 1 <= n <= omega2.size:
         raise CertificateError(f"cannot place a Sturm shift after mode {n} of {omega2.size}")
@@ -381,7 +387,8 @@ def sturm_shift(omega2: np.ndarray, lower: np.ndarray, n: int) -> float:
     b = float(max(lower[n], a))
     if b <= a * (1 + 1e-9):  # no proven gap: sit just above mode n
         b = float(omega2[n])
-    return float(np.sqrt(a * b)) if a > 0 else 0.5 * (a + b)
+    mid = float(np.sqrt(a * b)) if a > 0 else 0.5 * (a + b)
+    return min(mid, a + SIGMA_MAX_REL * abs(a)) if a != 0 else mid
 
 
 def sturm_check(
@@ -419,7 +426,9 @@ def sturm_check(
     return SturmResult(float(sigma), int(n_neg), n_rom, backend)
 
 
-def certificate_summary(error_bound: np.ndarray | None, refine: dict | None = None) -> str:
+def certificate_summary(
+    error_bound: np.ndarray | None, refine: dict | None = None, sturm: dict | None = None
+) -> str:
     """One line on the certified eigenvalue errors (and the refinement that got them).
 
     Parameters
@@ -428,10 +437,19 @@ def certificate_summary(error_bound: np.ndarray | None, refine: dict | None = No
         `partcb.rom.ReducedModel.error_bound`.
     refine : dict, optional
         ``info["refine"]`` of a refined basis (tol, steps, targets, uncertified modes).
+    sturm : dict, optional
+        ``info["certificate"]["sturm"]``: a failed count withdraws the per-mode claim.
     """
     if error_bound is None or len(error_bound) == 0:
         return "no certificate (the method or the file has none)"
     eb = np.asarray(error_bound)
+    if sturm is not None and not sturm["passed"]:
+        res = SturmResult.from_dict(sturm)
+        return (
+            f"NOT certified per mode: the Sturm count finds {res.n_missing} exact mode(s) "
+            f"below {np.sqrt(max(res.sigma, 0)) / (2 * np.pi):.4g} Hz missing from the ROM; "
+            f"the bounds ({eb.max():.1e} at most) hold only for the nearest exact eigenvalue"
+        )
     if refine is None:
         k = min(10, eb.size)
         return (

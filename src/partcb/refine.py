@@ -81,15 +81,21 @@ class RefineResult:
 
 
 def target_count(theta: np.ndarray, n_q: int, cutoff: float | None) -> int:
-    """Modes a tolerance applies to: the Ritz values at or below the cut-off, at most n_q.
+    """Modes a tolerance applies to: the Ritz values at or below the cut-off.
 
-    At least one mode is targeted when there are modal columns at all.
+    At most ``n_q - max(2, n_q // 5)`` (at least one where there are modal columns): the
+    modal columns above the targets are their guard. The quadratic bound of the highest
+    target takes its gap from the next Ritz value, which is only a converging
+    approximation of the next exact mode if it too lies in the modal columns' reach
+    (on the paper's truss with all 30 columns as targets, the Sturm count found the next
+    exact mode missing below the 30th).
     """
     if n_q == 0:
         return 0
+    cap = max(1, n_q - max(2, n_q // 5))
     if cutoff is None:
-        return n_q
-    return int(min(max(np.sum(theta <= cutoff), 1), n_q))
+        return cap
+    return int(min(max(np.sum(theta <= cutoff), 1), cap))
 
 
 def small_eigh(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -350,7 +350,7 @@ def _reduce(p: argparse.ArgumentParser):
             + f"), {n_rig} rigid-body modes",
         )
         say(args, f"lowest reduced frequencies [Hz]: {freqs(rom.freq_hz)}")
-        say(args, certificate_summary(rom.error_bound, info.get("refine")))
+        say(args, certificate_summary(rom.error_bound, info.get("refine"), sturm))
         if sturm is not None:
             from ..certify import SturmResult
 
