@@ -6,16 +6,22 @@ subdomain blocks):
 - ``"pardiso"``: Intel MKL PARDISO through ``pypardiso``, in symmetric positive definite
   mode (``mtype=2``, upper triangle in CSR), one solver instance (handle) per `Factor`;
 - ``"cholmod"``: SuiteSparse CHOLMOD through ``scikit-sparse`` (supernodal Cholesky);
-- ``"splu"``: scipy's SuperLU, the fallback that always works (slow on large 3-D models).
+- ``"splu"``: scipy's SuperLU, the fallback that always works (slow on large 3-D models);
+- ``"mumps"``: MUMPS over MPI (`partcb.mpi`), the factor distributed over the ranks of
+  ``mpirun -n P``; registered when ``mpi4py`` and ``pymumps`` are installed, never chosen
+  by ``"auto"`` (it needs the launcher), and used for ``K_oo`` and other global matrices
+  only: the many small subdomain factorizations stay on a local back end.
 
-``"auto"`` takes the first available in that order. Every back end solves a block of
-right-hand sides in one call and raises `SingularMatrixError` on a singular or
-indefinite matrix, which the free-free detection of `partcb.methods.partitioned` relies on.
+``"auto"`` takes the first available of the local three in that order. Every back end
+solves a block of right-hand sides in one call and raises `SingularMatrixError` on a
+singular or indefinite matrix, which the free-free detection of
+`partcb.methods.partitioned` relies on.
 """
 
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import ctypes
 import functools
 import importlib.util
@@ -30,7 +36,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .errors import ModelError, PartcbError, SingularMatrixError
+from .errors import MissingExtraError, ModelError, PartcbError, SingularMatrixError
 
 __all__ = [
     "SingularMatrixError",
@@ -44,16 +50,60 @@ __all__ = [
     "mass_shift",
     "is_rigid",
     "SOLVER_NAMES",
+    "DISTRIBUTED_NAMES",
     "RIGID_RTOL",
+    "local_solver",
+    "out_of_core",
 ]
 
-Solver = Literal["auto", "splu", "pardiso", "cholmod"]
+Solver = Literal["auto", "splu", "pardiso", "cholmod", "mumps"]
 
 #: The factorization back ends, fastest first (``"auto"`` takes the first installed).
 BACKEND_NAMES: tuple[str, ...] = ("pardiso", "cholmod", "splu")
 
+#: Back ends whose factor is spread over MPI ranks: chosen by name only, never by "auto".
+DISTRIBUTED_NAMES: tuple[str, ...] = ("mumps",)
+
 #: What ``solver=`` / ``--solver`` accept.
-SOLVER_NAMES: tuple[str, ...] = ("auto", *BACKEND_NAMES)
+SOLVER_NAMES: tuple[str, ...] = ("auto", *BACKEND_NAMES, *DISTRIBUTED_NAMES)
+
+#: Out-of-core budget in MB for the factorizations made inside `out_of_core` (None: in core).
+_OOC_MB: contextvars.ContextVar[float | None] = contextvars.ContextVar("ooc_mb", default=None)
+
+
+@contextlib.contextmanager
+def out_of_core(mb: float | None):
+    """Factorize out of core (factor on disk) inside this context.
+
+    PARDISO (``iparm[59] = 2``) keeps at most ``mb`` MB in memory
+    (``MKL_PARDISO_OOC_MAX_CORE_SIZE``) and writes the rest to files in the working
+    folder; MUMPS (``ICNTL(22) = 1``) writes the whole factor to ``MUMPS_OOC_TMPDIR`` (or
+    the temp folder) and needs no budget. CHOLMOD and SuperLU have no out-of-core mode
+    and ignore it. ``Factor.stats["ooc_disk_mb"]`` tells how much went to disk.
+
+    Parameters
+    ----------
+    mb : float or None
+        In-core budget in MB; None turns it off (e.g. for the subdomain problems inside).
+    """
+    if mb is not None and not mb > 0:
+        raise ModelError(f"out-of-core budget must be a positive number of MB, got {mb}")
+    token = _OOC_MB.set(mb)
+    try:
+        yield
+    finally:
+        _OOC_MB.reset(token)
+
+
+def local_solver(solver: str) -> str:
+    """The back end for a local (one-process) factorization when ``solver`` is asked for.
+
+    The subdomain eigen-solves factor many small matrices and make one solve per Lanczos
+    step: a distributed factor gains nothing there, and they may run on Dask workers that
+    are no MPI ranks. A distributed back end therefore hands them to ``"auto"``.
+    """
+    return "auto" if solver in DISTRIBUTED_NAMES else solver
+
 
 #: An eigenvalue is rigid-body (zero) when ``|omega^2| <= RIGID_RTOL * max |omega^2|``:
 #: the round-off level of a symmetric eigen-solve, not a physical cut-off, so a soft
@@ -193,6 +243,12 @@ def _build_pardiso(
         ip[12] = 1
     ip[17] = -1  # report the factor's nonzeros in iparm[17]
     ip[55] = 1  # allow pardiso_getdiag (pivots, for the singularity test)
+    ooc_mb = _OOC_MB.get()
+    if ooc_mb is not None:
+        # out of core: MKL reads its in-core budget from the environment at each phase 1.
+        # (MKL_PARDISO_OOC_PATH gave error -10 here: the files go to the working folder.)
+        os.environ["MKL_PARDISO_OOC_MAX_CORE_SIZE"] = str(max(1, int(ooc_mb)))
+        ip[59] = 2
     entry = _pardiso_entry(ps)
     perm = np.zeros(n, dtype=np.int32)
 
@@ -218,6 +274,10 @@ def _build_pardiso(
             raise MemoryError(f"PARDISO ran out of memory factorizing {name}")
         raise PartcbError(f"PARDISO failed on {name} with error {err}")
     nnz = int(ip[17])
+    if stats is not None and ooc_mb is not None:
+        # iparm(60) = 2 keeps no factor in memory after phase 22; MKL's factor files hold
+        # about the in-memory factor (measured), 8 bytes per entry: an estimate, not a stat
+        stats.update(out_of_core=True, ooc_disk_mb=8e-6 * nnz, ooc_core_mb=float(ooc_mb))
     if stats is not None and not definite:
         # iparm(22)/(23): numbers of positive and negative pivots of the LDL' factor;
         # iparm(14): pivots perturbed to 1e-8 (the count is for a perturbed matrix then)
@@ -272,6 +332,66 @@ def _build_cholmod(
 
     # L() copies the supernodal factor into a simplicial one: compute it only when asked
     return solve, lambda: int(f.L().nnz), None
+
+
+def _check_solution(A: sp.spmatrix, solve, name: str) -> None:
+    """Raise `SingularMatrixError` if a solve with the factor of ``A`` is unreliable.
+
+    For a back end that gives no pivots (MUMPS with ``SYM=1``): a singular matrix whose
+    tiny pivots round to positive passes the inertia test, but then ``x = A^-1 b`` for a
+    generic ``b`` is huge, and ``||A|| ||x|| / ||b||``, a lower bound of the condition
+    number, exceeds ``1 / PIVOT_RTOL``. A large residual catches a broken factor.
+    """
+    n = A.shape[0]
+    b = np.random.default_rng(20261216).standard_normal(n)
+    x = solve(b)
+    a_inf = float(abs(sp.csr_matrix(A)).sum(axis=1).max())
+    bn, xn = float(np.abs(b).max()), float(np.abs(x).max())
+    if not np.all(np.isfinite(x)):
+        raise SingularMatrixError(f"{name} is singular: the solve gives non-finite values")
+    res = float(np.abs(A @ x - b).max()) / (a_inf * xn + bn)
+    cond_lb = a_inf * xn / bn
+    if res > 1e-8 or cond_lb * PIVOT_RTOL > 1:
+        raise SingularMatrixError(
+            f"{name} is singular or indefinite to working precision (condition number "
+            f">= {cond_lb:.1e}, backward residual {res:.1e} of a test solve)"
+        )
+
+
+def _build_mumps(
+    A: sp.spmatrix, name: str, definite: bool = True, stats: dict | None = None
+) -> _Built:
+    from . import mpi
+
+    if definite and not np.all(A.diagonal() > 0):  # SPD: a positive, stored diagonal
+        raise SingularMatrixError(f"{name} is not positive definite: a diagonal entry is <= 0")
+    ooc_mb = _OOC_MB.get()
+    f = mpi.MumpsFactor(A, name, definite=definite, out_of_core=ooc_mb is not None)
+    try:
+        if definite and f.n_neg > 0:  # SYM=1 takes no pivots: a negative one is the test
+            raise SingularMatrixError(
+                f"{name} is not positive definite: MUMPS found {f.n_neg} negative pivot(s)"
+            )
+        if not definite and f.n_null > 0:
+            raise SingularMatrixError(f"{name} is singular: MUMPS found {f.n_null} null pivots")
+        if definite:
+            _check_solution(A, f.solve, name)
+    except SingularMatrixError:
+        f.free()
+        raise
+    if stats is not None:
+        if not definite:  # SYM=2 with ICNTL(13)=1: INFOG(12) is the exact negative count
+            stats.update(n_pos=f.n - f.n_neg, n_neg=f.n_neg, n_perturbed=0)
+        stats.update(
+            ranks=len(f.ranks),
+            factor_mb_per_rank=[r["factor_mb"] for r in f.ranks],
+            peak_rss_mb_per_rank=[r["peak_rss_mb"] for r in f.ranks],
+            t_analysis=f.t_analysis,
+            t_factor=f.t_factor,
+        )
+        if ooc_mb is not None:
+            stats.update(out_of_core=True, ooc_disk_mb=f.ooc_disk_mb)
+    return f.solve, f.factor_nnz, functools.partial(mpi.release, f.fid)
 
 
 class Factor:
@@ -375,6 +495,8 @@ if _installed("pypardiso"):
     _BACKENDS["pardiso"] = _build_pardiso
 if _installed("sksparse"):
     _BACKENDS["cholmod"] = _build_cholmod
+if _installed("mpi4py") and _installed("mumps"):  # found, not imported: MPI starts on use
+    _BACKENDS["mumps"] = _build_mumps
 
 
 def available_solvers() -> list[str]:
@@ -410,8 +532,14 @@ def factorize(
     """
     if solver == "auto":
         solver = available_solvers()[0]  # type: ignore[assignment]
-    if solver not in BACKEND_NAMES:
+    if solver not in BACKEND_NAMES + DISTRIBUTED_NAMES:
         raise ModelError(f"unknown solver {solver!r}; choose from {', '.join(SOLVER_NAMES)}")
+    if solver in DISTRIBUTED_NAMES and solver not in _BACKENDS:
+        # no silent fallback: under mpirun every rank would then do the whole job alone
+        raise MissingExtraError(
+            "solver 'mumps' needs mpi4py and pymumps: apt-get install libmumps-dev "
+            "openmpi-bin; pip install 'partcb[mpi]'"
+        )
     if solver not in _BACKENDS:
         extra = {"pardiso": "pip install pypardiso", "cholmod": "pip install 'scikit-sparse<0.5'"}
         warnings.warn(

@@ -46,7 +46,7 @@ from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
 from ..refine import DEFAULT_MAX_STEPS, refine_basis, target_count
 from ..rom import Basis
-from ..solvers import Factor, factorize, lowest_modes, mass_shift
+from ..solvers import Factor, factorize, local_solver, lowest_modes, mass_shift, out_of_core
 
 __all__ = [
     "FreeFreeError",
@@ -98,15 +98,20 @@ def subdomain_eig(K_i: sp.spmatrix, M_i: sp.spmatrix, n_q: int, solver: str, shi
     """Lowest ``n_q`` fixed-interface modes ``(lambda^o, Phi_i^o)`` of one subdomain, Eq. (5).
 
     A floating subdomain (singular ``k_i^o``) is solved with a negative mass shift.
-    Module-level so that process pools and Dask can ship it.
+    Module-level so that process pools and Dask can ship it. Always in core and on a local
+    back end (`partcb.solvers.local_solver`): a distributed or out-of-core factor only pays
+    for the one big ``K_oo``, not for ARPACK's one-vector solves with small blocks.
     """
-    try:
+    solver = local_solver(solver)
+    with out_of_core(None):
+        try:
+            return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name="k_i^o")
+        except SingularMatrixError:
+            if shift < 0:
+                raise
+        # a floating subdomain (k_i^o singular although K_oo is not): shift below zero
+        shift = -mass_shift(K_i, M_i)
         return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name="k_i^o")
-    except SingularMatrixError:
-        if shift < 0:
-            raise
-    # a floating subdomain (k_i^o singular although K_oo is not): shift below zero
-    return lowest_modes(K_i, M_i, n_q, solver=solver, shift=-mass_shift(K_i, M_i), name="k_i^o")
 
 
 def fixed_interface_modes(
@@ -465,6 +470,7 @@ def partitioned_basis(
         "shift": shift,
         "solver": getattr(F, "backend", "?"),
         "factor_nnz_K_oo": F.known_nnz,
+        "factor_stats_K_oo": {k: v for k, v in F.stats.items() if k != "n_perturbed"},
         "times_s": times,
         "subdomain_omega2": [sm.omega2.tolist() for sm in subs],
     }
