@@ -251,7 +251,7 @@ def _worker_factor(comm, o: dict) -> None:
         return
     _live[o["fid"]] = ctx
     for job in (1, 2):  # analysis, factorization: rank 0 issues FREE after a failure
-        _, err = _step(comm, lambda: _fault("factor"), lambda j=job: ctx.run(job=j),
+        _, err = _step(comm, lambda j=job: _fault(f"job{j}"), lambda j=job: ctx.run(job=j),
                        lambda: _report(ctx))  # fmt: skip
         if err:
             return

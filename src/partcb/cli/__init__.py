@@ -38,9 +38,29 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the ``partcb`` command; returns the exit status."""
+    """Run the ``partcb`` command; returns the exit status.
+
+    Under an MPI launcher with more than one rank (``mpirun -n P partcb ...``) rank 0 runs
+    the command and the other ranks serve its MUMPS factorizations (`partcb.mpi`) until it
+    ends; the launcher is recognised from its environment, so a plain run never loads MPI.
+    """
+    from .. import mpi
+
+    if mpi.launcher_size() == 1:
+        return _main(argv)
+    try:
+        status = mpi.run_distributed(_main, argv)
+    except PartcbError as exc:  # MPI itself is missing or failed: one line, from rank 0
+        if mpi.launcher_rank() == 0:
+            print(f"partcb: error: {exc}", file=sys.stderr)
+        return 2
+    return 0 if status is None else status  # None: a worker rank
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _warn_idle_ranks(args)
     try:
         return int(args._run(args) or 0)
     except (PartcbError, OSError) as exc:
@@ -57,6 +77,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("partcb: interrupted", file=sys.stderr)
         return 130
+
+
+def _warn_idle_ranks(args: argparse.Namespace) -> None:
+    from .. import mpi
+    from ..solvers import DISTRIBUTED_NAMES
+
+    n = mpi.launcher_size()
+    if n > 1 and getattr(args, "solver", None) not in DISTRIBUTED_NAMES:
+        print(
+            f"partcb {args.command}: note: {n - 1} MPI rank(s) stay idle: only --solver mumps "
+            "uses them",
+            file=sys.stderr,
+        )
 
 
 if __name__ == "__main__":  # pragma: no cover

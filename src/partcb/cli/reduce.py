@@ -132,7 +132,15 @@ def _reduce(p: argparse.ArgumentParser):
         "--solver",
         choices=SOLVER_NAMES,
         default="auto",
-        help="sparse factorization back end (default auto)",
+        help="sparse factorization back end (default auto; mumps: MUMPS over MPI, run "
+        "under mpirun -n P, see docs/cluster.md)",
+    )
+    g.add_argument(
+        "--out-of-core",
+        type=float,
+        metavar="MB",
+        help="factor K_oo out of core: PARDISO keeps at most MB in memory and writes the rest "
+        "to the working folder; MUMPS writes its whole factor to MUMPS_OOC_TMPDIR",
     )
     r = p.add_argument_group("refinement and certificates")
     r.add_argument(
@@ -194,6 +202,8 @@ def _reduce(p: argparse.ArgumentParser):
             raise ModelError(f"--tol must lie in [0, 1), got {args.tol}")
         if args.max_steps < 0:
             raise ModelError(f"--max-steps must be >= 0, got {args.max_steps}")
+        if args.out_of_core is not None and not args.out_of_core > 0:
+            raise ModelError(f"--out-of-core takes a positive MB budget, got {args.out_of_core}")
         if args.target_modes is not None and args.target_modes < 1:
             raise ModelError(f"--target-modes must be >= 1, got {args.target_modes}")
         stages = Stages(args, ["load", "partition", "reduce", "save"])
@@ -215,6 +225,7 @@ def _reduce(p: argparse.ArgumentParser):
         from ..methods.budget import format_budget
         from ..model import retained_dofs
         from ..partition import format_partition_report, partition_report
+        from ..solvers import out_of_core
 
         times: dict[str, float] = {}
         tic = time.perf_counter()
@@ -255,7 +266,7 @@ def _reduce(p: argparse.ArgumentParser):
             }
         else:
             budget_kw = {"n_modes": parse_modes(args.modes)}
-        with executor(args) as ex:
+        with executor(args) as ex, out_of_core(args.out_of_core):
             t0 = time.perf_counter()
             rom = reduce(
                 model,
@@ -298,6 +309,7 @@ def _reduce(p: argparse.ArgumentParser):
             "n_dropped_rigid": info.get("n_dropped_rigid", 0),
             "shift": info.get("shift", 0.0),
             "tol": args.tol,
+            "out_of_core_mb": args.out_of_core,
             "refine": info.get("refine"),
             "times_s": times,
         }
@@ -343,6 +355,12 @@ def _reduce(p: argparse.ArgumentParser):
 
             say(args, SturmResult.from_dict(sturm).summary())
         say(args, "timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in times.items()))
+        fs = info.get("factor_stats_K_oo") or {}
+        if fs.get("out_of_core"):
+            say(args, f"out-of-core: {fs['ooc_disk_mb']:.0f} MB of the K_oo factor on disk")
+        if fs.get("ranks", 1) > 1:
+            per = " / ".join(f"{v:.0f}" for v in fs["factor_mb_per_rank"])
+            say(args, f"K_oo factor per MPI rank [MB]: {per} ({info.get('solver')})")
         say(args, f"peak memory: {peak_rss_mb():.0f} MB (this process; workers apart)")
         say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
         if args.check:

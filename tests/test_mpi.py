@@ -1,0 +1,187 @@
+"""The MUMPS-over-MPI back end (issue 11): in one process, and under ``mpirun -n 2``.
+
+References are independent back ends (PARDISO, else SuperLU) on the same model. The
+``mpirun`` tests run the CLI exactly as a user would and compare the ROM files.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.io as sio
+import scipy.sparse as sp
+
+import partcb
+from partcb import solvers
+from partcb.errors import SingularMatrixError
+from partcb.io import load_rom
+from partcb.partition import metis_partition
+
+pytestmark = pytest.mark.skipif(
+    "mumps" not in solvers._BACKENDS,
+    reason="MUMPS back end not installed (apt-get install libmumps-dev openmpi-bin; "
+    "pip install mpi4py pymumps)",
+)
+REF = "pardiso" if "pardiso" in solvers._BACKENDS else "splu"
+MPIRUN = shutil.which("mpirun")
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+RETAIN = [12, 40, 41, 97]
+
+
+def _rel(a, b):
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+@pytest.fixture(scope="module")
+def lattice():
+    return partcb.lattice_truss(12, 4, 4)  # 528 DOF
+
+
+def test_auto_never_picks_mumps():
+    assert "mumps" not in solvers.available_solvers()
+    assert "mumps" in solvers.SOLVER_NAMES
+
+
+def test_block_solve_matches_reference(lattice):
+    K = lattice.K
+    B = np.random.default_rng(1).standard_normal((K.shape[0], 64))
+    F = solvers.factorize(K, "mumps", "K")
+    X = F.solve(B)
+    X0 = solvers.factorize(K, REF, "K").solve(B)
+    assert X.shape == B.shape and X.dtype == np.float64
+    assert _rel(X, X0) < 1e-12
+    assert np.allclose(F.solve(B[:, 3]), X[:, 3], rtol=0, atol=1e-12 * np.abs(X).max())
+    assert F.factor_nnz > K.nnz / 2
+    assert F.stats["ranks"] == 1 and len(F.stats["factor_mb_per_rank"]) == 1
+
+
+def test_reduced_model_matches_reference(lattice):
+    part = metis_partition(lattice, 4)
+    kw = dict(partition=part, n_modes=40, retained=np.array(RETAIN))
+    rom = partcb.reduce(lattice, solver="mumps", **kw)
+    ref = partcb.reduce(lattice, solver=REF, **kw)
+    assert rom.info["solver"] == "mumps"
+    assert _rel(rom.T, ref.T) < 1e-12
+    assert _rel(rom.omega2, ref.omega2) < 1e-12
+    assert _rel(rom.K_red, ref.K_red) < 1e-12
+
+
+def test_indefinite_and_singular_raise(lattice):
+    with pytest.raises(SingularMatrixError, match="negative pivot"):
+        solvers.factorize(lattice.K - 3e6 * lattice.M, "mumps", "K - s M")
+    free = partcb.lattice_truss(6, 3, 3, clamped=False)
+    with pytest.raises(SingularMatrixError):
+        solvers.factorize(free.K, "mumps", "K_free")
+    # singular, positive semi-definite, all LDL' pivots >= 0 (the last one ~round-off):
+    # only the test solve of _check_solution can see it
+    n = 400
+    L = sp.diags([np.r_[1.0, 2.0 * np.ones(n - 2), 1.0], -np.ones(n - 1), -np.ones(n - 1)],
+                 [0, 1, -1], format="csr")  # fmt: skip
+    with pytest.raises(SingularMatrixError):
+        solvers.factorize(L, "mumps", "L")
+
+
+def test_inertia_matches_dense_eigenvalues():
+    m = partcb.lattice_truss(16, 5, 5)  # above DENSE_EIG_MAX: a factorization counts
+    A = m.K - 3e6 * m.M
+    got = solvers.inertia(A, solver="mumps")
+    ev = np.linalg.eigvalsh(A.toarray())
+    assert got == (int(np.sum(ev > 0)), int(np.sum(ev < 0)), 0, "mumps")
+    assert got[1] > 0
+
+
+@pytest.mark.parametrize("backend", ["mumps", REF])
+def test_out_of_core_equals_in_core(lattice, backend, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # PARDISO writes its factor files to the working folder
+    monkeypatch.setenv("MUMPS_OOC_TMPDIR", str(tmp_path))
+    B = np.random.default_rng(2).standard_normal((lattice.n_dof, 20))
+    X0 = solvers.factorize(lattice.K, backend, "K").solve(B)
+    with solvers.out_of_core(1):
+        F = solvers.factorize(lattice.K, backend, "K")
+    if backend == "splu":
+        assert "ooc_disk_mb" not in F.stats  # SuperLU has no out-of-core mode
+    else:
+        assert F.stats["out_of_core"] and F.stats["ooc_disk_mb"] > 0
+    assert _rel(F.solve(B), X0) < 1e-12
+
+
+# ---------------------------------------------------------------- mpirun -n 2
+needs_mpirun = pytest.mark.skipif(MPIRUN is None, reason="mpirun (openmpi-bin) not installed")
+
+
+def _mpirun(args, cwd, extra_env=None):
+    env = dict(os.environ, PYTHONPATH=SRC, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    env.update(OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    env.update(extra_env or {})
+    cmd = [MPIRUN, "--oversubscribe", "-n", "2", "-x", "PYTHONPATH", "-x", "OPENBLAS_NUM_THREADS"]
+    for k in extra_env or {}:
+        cmd += ["-x", k]
+    cmd += [sys.executable, "-m", "partcb", *map(str, args)]
+    # a hang is a failure, not a stuck CI job
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=240)
+
+
+@pytest.fixture
+def files(tmp_path, lattice):
+    sio.mmwrite(tmp_path / "K.mtx", lattice.K)
+    sio.mmwrite(tmp_path / "M.mtx", lattice.M)
+    return tmp_path
+
+
+ARGS = ["--retain", ",".join(map(str, RETAIN)), "--subdomains", "4", "--modes", "40"]
+
+
+@needs_mpirun
+def test_mpirun_two_ranks_rom_equals_single_process(files):
+    common = ["reduce", "-K", "K.mtx", "-M", "M.mtx", *ARGS, "--tol", "0", "--save-T", "-q"]
+    r = _mpirun([*common, "--solver", "mumps", "--out", "mumps.npz"], files)
+    assert r.returncode == 0, r.stderr
+    one = subprocess.run(
+        [sys.executable, "-m", "partcb", *common, "--solver", REF, "--out", "ref.npz"],
+        cwd=files, env=dict(os.environ, PYTHONPATH=SRC), capture_output=True, text=True,
+    )  # fmt: skip
+    assert one.returncode == 0, one.stderr
+    a, b = load_rom(files / "mumps.npz"), load_rom(files / "ref.npz")
+    for k in ("T", "K_red", "M_red", "omega2", "B_red"):
+        assert _rel(getattr(a, k), getattr(b, k)) < 1e-12, k
+
+
+@needs_mpirun
+def test_mpirun_out_of_core_reports_disk(files, tmp_path):
+    r = _mpirun(
+        ["reduce", "-K", "K.mtx", "-M", "M.mtx", *ARGS, "--solver", "mumps", "--out",
+         "ooc.npz", "--out-of-core", "100", "--tol", "0"],
+        files, {"MUMPS_OOC_TMPDIR": str(tmp_path)},
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "out-of-core:" in r.stdout and "MB of the K_oo factor on disk" in r.stdout
+    assert "K_oo factor per MPI rank" in r.stdout
+
+
+def _partcb_lines(stderr):
+    return [ln for ln in stderr.splitlines() if ln.startswith("partcb")]
+
+
+@needs_mpirun
+def test_mpirun_indefinite_K_is_one_line_exit_2(files, lattice):
+    sio.mmwrite(files / "Kneg.mtx", (lattice.K - 3e6 * lattice.M).tocoo())
+    r = _mpirun(["reduce", "-K", "Kneg.mtx", "-M", "M.mtx", *ARGS, "--solver", "mumps",
+                 "--out", "x.npz", "-q"], files)  # fmt: skip
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = _partcb_lines(r.stderr)
+    assert len(lines) == 1 and "not positive definite" in lines[0], r.stderr
+    assert not (files / "x.npz").exists()
+
+
+@needs_mpirun
+def test_mpirun_fault_on_a_worker_is_one_line_exit_2(files):
+    r = _mpirun(["reduce", "-K", "K.mtx", "-M", "M.mtx", *ARGS, "--solver", "mumps",
+                 "--out", "x.npz", "-q"], files, {"PARTCB_MUMPS_FAULT": "1:job2"})  # fmt: skip
+    assert r.returncode == 2
+    lines = _partcb_lines(r.stderr)
+    assert len(lines) == 1 and "rank 1: MemoryError: injected fault" in lines[0], r.stderr
