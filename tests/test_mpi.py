@@ -76,13 +76,16 @@ def test_indefinite_and_singular_raise(lattice):
     free = partcb.lattice_truss(6, 3, 3, clamped=False)
     with pytest.raises(SingularMatrixError):
         solvers.factorize(free.K, "mumps", "K_free")
-    # singular, positive semi-definite, all LDL' pivots >= 0 (the last one ~round-off):
-    # only the test solve of _check_solution can see it
+    # a free-free chain: singular, positive semi-definite; MUMPS finds the zero pivot
     n = 400
     L = sp.diags([np.r_[1.0, 2.0 * np.ones(n - 2), 1.0], -np.ones(n - 1), -np.ones(n - 1)],
                  [0, 1, -1], format="csr")  # fmt: skip
-    with pytest.raises(SingularMatrixError):
+    with pytest.raises(SingularMatrixError, match="numerically singular"):
         solvers.factorize(L, "mumps", "L")
+    # singular to working precision, every pivot positive (lambda_min 1e-15, cond ~4e15):
+    # no inertia test sees it, the test solve (condition number bound) does
+    with pytest.raises(SingularMatrixError, match="condition number"):
+        solvers.factorize(L + 1e-15 * sp.eye(n), "mumps", "L")
 
 
 def test_inertia_matches_dense_eigenvalues():

@@ -50,11 +50,12 @@ __all__ = [
     "shutdown",
     "run_distributed",
     "release",
+    "rank_usage",
     "POLL_S",
 ]
 
 # commands rank 0 sends to the workers
-_FACTOR, _SOLVE, _FREE, _EXIT = "factor", "solve", "free", "exit"
+_FACTOR, _SOLVE, _FREE, _USAGE, _EXIT = "factor", "solve", "free", "usage", "exit"
 _CMD_TAG = 7301
 
 #: Seconds between polls of an idle worker (``PARTCB_MUMPS_POLL_S``): 5 ms costs nothing
@@ -290,6 +291,8 @@ def worker_loop(comm=None) -> None:
             _worker_solve(comm, arg)
         elif cmd == _FREE:
             _worker_free(comm, arg)
+        elif cmd == _USAGE:
+            comm.gather(_usage(), root=0)
 
 
 # ------------------------------------------------------------------ rank 0
@@ -308,6 +311,28 @@ def _free(comm, fid: int) -> None:
     for r in range(1, comm.size):
         comm.send((_FREE, fid), dest=r, tag=_CMD_TAG)
     _step(comm, lambda: None, ctx.destroy, dict)
+
+
+def _usage() -> dict:
+    cpu = sum(resource.getrusage(resource.RUSAGE_SELF)[:2])
+    return {"peak_rss_mb": _peak_rss_mb(), "cpu_s": cpu, "live_factors": len(_live)}
+
+
+def rank_usage() -> list[dict]:
+    """Rank 0: every rank's peak memory so far (``peak_rss_mb``), CPU seconds, live factors.
+
+    Returns
+    -------
+    list of dict
+        One per rank, rank 0 first.
+    """
+    comm = world()
+    if comm.rank != 0:
+        raise MumpsError("rank_usage is called on rank 0")
+    if comm.size == 1 or _closed[0]:
+        return [_usage()]
+    _send(comm, (_USAGE, None))
+    return comm.gather(_usage(), root=0)
 
 
 def release(fid: int) -> None:

@@ -1,0 +1,187 @@
+"""MUMPS over MPI against single-process PARDISO: the ROM build of the scaling lattices.
+
+One run measures, per size, in separate processes (each peak memory is its own):
+
+- ``pardiso``: ``partcb.reduce`` in one process with PARDISO (the reference build);
+- ``mumps`` on P = 1, 2, ... ranks (``--ranks 1,2``): the same build under
+  ``mpirun -n P`` with ``solver="mumps"``; rank 0 does all the Python work, the other
+  ranks only hold and compute their share of the K_oo factor.
+
+Recorded: build time (wall time of ``reduce``), its K_oo factorization and T-solve stages,
+peak RSS per rank (``ru_maxrss`` of each rank, read at the end), the K_oo factor per rank
+(MUMPS ``INFO(9)``, 8 bytes per real; PARDISO ``iparm(18)``), and the lowest-20 eigenvalue
+difference of the MUMPS ROM from the PARDISO one. Same case as ``scaling.py``: lattice
+``(2a, a, a)``, METIS subdomains, 96 modes + 4 retained, the paper's basis (no refinement).
+
+Usage::
+
+    python benchmarks/mpi_scaling.py --sizes 1e4,1e5 --ranks 1,2 --json mpi.json
+
+Root needs ``OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1`` (set here). BLAS
+threads per rank: ``cores // P``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+from scaling import (  # noqa: E402
+    N_MODES_TOTAL,
+    build_case,
+    default_subdomains,
+    machine,
+    make_partition,
+    spread_modes,
+)
+
+
+def _peak_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def build(n_dof: float, solver: str) -> dict:
+    """One ROM build in this process (rank 0 under mpirun)."""
+    import scipy.sparse as sp
+
+    from partcb.methods import reduce
+    from partcb.solvers import factorize
+
+    factorize(sp.identity(8, format="csr"), solver=solver).solve(np.ones(8))  # load libs
+    model, shape = build_case(n_dof)
+    part = make_partition(model, default_subdomains(model.n_dof))
+    mem_model = _peak_mb()
+    t0 = time.perf_counter()
+    rom = reduce(model, partition=part, n_modes=spread_modes(N_MODES_TOTAL, part.n_subdomains),
+                 solver=solver, keep_T=False)  # fmt: skip
+    t_build = time.perf_counter() - t0
+    info = rom.info
+    fs = info.get("factor_stats_K_oo") or {}
+    rec = {
+        "solver": solver,
+        "n_dof": model.n_dof,
+        "shape": shape,
+        "n_subdomains": part.n_subdomains,
+        "t_build": t_build,
+        "t_factor_K_oo": info["times_s"]["factor_K_oo"],
+        "t_solve_T": info["times_s"]["solve_T"],
+        "t_subdomain_modes": info["times_s"]["subdomain_modes"],
+        "omega2": rom.omega2[:20].tolist(),
+        "peak_mb_rank0_before_reduce": mem_model,
+    }
+    if solver == "mumps":
+        from partcb import mpi
+
+        use = mpi.rank_usage()
+        rec.update(
+            ranks=len(use),
+            peak_mb=[u["peak_rss_mb"] for u in use],
+            cpu_s=[u["cpu_s"] for u in use],
+            factor_mb=fs.get("factor_mb_per_rank"),
+            t_analysis=fs.get("t_analysis"),
+            t_mumps_factor=fs.get("t_factor"),
+        )
+    else:
+        nnz = info.get("factor_nnz_K_oo")
+        rec.update(ranks=1, peak_mb=[_peak_mb()], factor_mb=[None if nnz is None else 8e-6 * nnz])
+    return rec
+
+
+def child(args) -> int:
+    if args.solver == "mumps":
+        from partcb import mpi
+
+        rec = mpi.run_distributed(build, args.ndof, "mumps")
+        if rec is None:  # a worker rank
+            return 0
+    else:
+        rec = build(args.ndof, args.solver)
+    Path(args.out).write_text(json.dumps(rec))
+    return 0
+
+
+def run(cmd: list[str], env: dict) -> None:
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if r.returncode:
+        raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr[-3000:]}")
+
+
+def bench(n_dof: float, ranks: list[int], tmp: Path) -> list[dict]:
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    me = [sys.executable, str(Path(__file__).resolve()), "--child", "--ndof", str(n_dof)]
+    out = []
+    ref = tmp / "pardiso.json"
+    run([*me, "--solver", "pardiso", "--out", str(ref)], env)
+    out.append(json.loads(ref.read_text()) | {"load": os.getloadavg()[0]})
+    for p in ranks:
+        f = tmp / f"mumps{p}.json"
+        threads = str(max(1, (os.cpu_count() or 1) // p))
+        cmd = [shutil.which("mpirun") or "mpirun", "--oversubscribe", "-n", str(p),
+               "-x", f"OPENBLAS_NUM_THREADS={threads}", "-x", "PYTHONPATH",
+               *me, "--solver", "mumps", "--out", str(f)]  # fmt: skip
+        run(cmd, env)
+        rec = json.loads(f.read_text()) | {"load": os.getloadavg()[0], "blas_threads": threads}
+        w0, w = np.asarray(out[0]["omega2"]), np.asarray(rec["omega2"])
+        rec["omega2_rel_diff_vs_pardiso"] = float(np.max(np.abs(w - w0) / np.abs(w0)))
+        out.append(rec)
+    return out
+
+
+def table(records: list[dict]) -> str:
+    head = ("| N | solver | ranks | build s | K_oo factor s | solve T s | peak RSS MB per rank | "
+            "K_oo factor MB per rank | lowest-20 rel. diff vs PARDISO | load |")  # fmt: skip
+    rows = [head, "|" + "---|" * 10]
+    for r in records:
+        fac = "/".join("-" if v is None else f"{v:.0f}" for v in r["factor_mb"])
+        d = r.get("omega2_rel_diff_vs_pardiso")
+        rows.append(
+            f"| {r['n_dof']:,} | {r['solver']} | {r['ranks']} | {r['t_build']:.1f} | "
+            f"{r['t_factor_K_oo']:.1f} | {r['t_solve_T']:.1f} | "
+            f"{'/'.join(f'{v:.0f}' for v in r['peak_mb'])} | {fac} | "
+            f"{'-' if d is None else f'{d:.1e}'} | {r['load']:.1f} |"
+        )
+    return "\n".join(rows)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--sizes", default="1e4,1e5")
+    p.add_argument("--ranks", default="1,2", help="MUMPS rank counts (comma-separated)")
+    p.add_argument("--json", metavar="FILE")
+    p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--ndof", type=float, help=argparse.SUPPRESS)
+    p.add_argument("--solver", help=argparse.SUPPRESS)
+    p.add_argument("--out", help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+    if args.child:
+        return child(args)
+    meta = machine()
+    records = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for s in args.sizes.split(","):
+            recs = bench(float(s), [int(r) for r in args.ranks.split(",")], Path(tmp))
+            records += recs
+            print(table(recs), flush=True)
+    meta["loadavg_end"] = os.getloadavg()[0]
+    print(json.dumps(meta))
+    print(table(records))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"machine": meta, "records": records}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
