@@ -275,9 +275,11 @@ def _build_pardiso(
         raise PartcbError(f"PARDISO failed on {name} with error {err}")
     nnz = int(ip[17])
     if stats is not None and ooc_mb is not None:
-        # iparm(60) = 2 keeps no factor in memory after phase 22; MKL's factor files hold
-        # about the in-memory factor (measured), 8 bytes per entry: an estimate, not a stat
-        stats.update(out_of_core=True, ooc_disk_mb=8e-6 * nnz, ooc_core_mb=float(ooc_mb))
+        # MKL writes its factor to fixed names (mkl_pardiso_*.bin) in the working folder,
+        # so what went to disk is measured there; 8 bytes per factor entry if not found
+        files = [f for f in os.listdir(".") if f.startswith("mkl_pardiso_")]
+        disk = sum(os.path.getsize(f) for f in files) / 1e6 if files else 8e-6 * nnz
+        stats.update(out_of_core=True, ooc_disk_mb=disk, ooc_core_mb=float(ooc_mb))
     if stats is not None and not definite:
         # iparm(22)/(23): numbers of positive and negative pivots of the LDL' factor;
         # iparm(14): pivots perturbed to 1e-8 (the count is for a perturbed matrix then)
