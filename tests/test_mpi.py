@@ -188,3 +188,17 @@ def test_mpirun_fault_on_a_worker_is_one_line_exit_2(files):
     assert r.returncode == 2
     lines = _partcb_lines(r.stderr)
     assert len(lines) == 1 and "rank 1: MemoryError: injected fault" in lines[0], r.stderr
+
+
+def test_plain_run_does_not_start_mpi(files):
+    # no launcher variables: the CLI must not import mpi4py (no MPI_Init, no mpirun needed)
+    code = (
+        "import sys; from partcb.cli import main; "
+        "rc = main(['reduce', '-K', 'K.mtx', '-M', 'M.mtx', '--retain', '12', '--modes', '5', "
+        "'--out', 'r.npz', '-q']); "
+        "sys.exit(rc if 'mpi4py' not in sys.modules else 99)"
+    )
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("OMPI_", "PMI", "SLURM_"))}
+    r = subprocess.run([sys.executable, "-c", code], cwd=files, env=dict(env, PYTHONPATH=SRC),
+                       capture_output=True, text=True)  # fmt: skip
+    assert r.returncode == 0, r.stderr

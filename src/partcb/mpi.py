@@ -99,7 +99,8 @@ _LAUNCHER_VARS = (
     ("OMPI_COMM_WORLD_RANK", "OMPI_COMM_WORLD_SIZE"),  # Open MPI's mpirun
     ("PMIX_RANK", "PMIX_SIZE"),  # PMIx (srun --mpi=pmix)
     ("PMI_RANK", "PMI_SIZE"),  # MPICH / Intel MPI (Hydra), srun --mpi=pmi2
-    ("SLURM_PROCID", "SLURM_NTASKS"),
+    # srun sets these for its job step; not SLURM_NTASKS, which an sbatch script has too
+    ("SLURM_PROCID", "SLURM_STEP_NUM_TASKS"),
 )
 
 

@@ -49,7 +49,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if mpi.launcher_size() == 1:
         return _main(argv)
     try:
-        status = mpi.run_distributed(_main, argv)
+        n_ranks = mpi.world().size
+        if n_ranks == 1:  # the variables said several ranks, MPI says one
+            return _main(argv)
+        status = mpi.run_distributed(_main, argv, n_ranks)
     except PartcbError as exc:  # MPI itself is missing or failed: one line, from rank 0
         if mpi.launcher_rank() == 0:
             print(f"partcb: error: {exc}", file=sys.stderr)
@@ -57,10 +60,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0 if status is None else status  # None: a worker rank
 
 
-def _main(argv: Sequence[str] | None = None) -> int:
+def _main(argv: Sequence[str] | None = None, n_ranks: int = 1) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    _warn_idle_ranks(args)
+    _warn_idle_ranks(args, n_ranks)
     try:
         return int(args._run(args) or 0)
     except (PartcbError, OSError) as exc:
@@ -79,11 +82,9 @@ def _main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
-def _warn_idle_ranks(args: argparse.Namespace) -> None:
-    from .. import mpi
+def _warn_idle_ranks(args: argparse.Namespace, n: int) -> None:
     from ..solvers import DISTRIBUTED_NAMES
 
-    n = mpi.launcher_size()
     if n > 1 and getattr(args, "solver", None) not in DISTRIBUTED_NAMES:
         print(
             f"partcb {args.command}: note: {n - 1} MPI rank(s) stay idle: only --solver mumps "
