@@ -76,11 +76,12 @@ def test_indefinite_and_singular_raise(lattice):
     free = partcb.lattice_truss(6, 3, 3, clamped=False)
     with pytest.raises(SingularMatrixError):
         solvers.factorize(free.K, "mumps", "K_free")
-    # a free-free chain: singular, positive semi-definite; MUMPS finds the zero pivot
+    # a free-free chain: singular, positive semi-definite (MUMPS error -10 or, depending
+    # on the ordering, a round-off pivot that the test solve catches)
     n = 400
     L = sp.diags([np.r_[1.0, 2.0 * np.ones(n - 2), 1.0], -np.ones(n - 1), -np.ones(n - 1)],
                  [0, 1, -1], format="csr")  # fmt: skip
-    with pytest.raises(SingularMatrixError, match="numerically singular"):
+    with pytest.raises(SingularMatrixError, match="singular"):
         solvers.factorize(L, "mumps", "L")
     # singular to working precision, every pivot positive (lambda_min 1e-15, cond ~4e15):
     # no inertia test sees it, the test solve (condition number bound) does

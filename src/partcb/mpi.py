@@ -52,6 +52,7 @@ __all__ = [
     "release",
     "rank_usage",
     "POLL_S",
+    "ORDERING",
 ]
 
 # commands rank 0 sends to the workers
@@ -61,6 +62,12 @@ _CMD_TAG = 7301
 #: Seconds between polls of an idle worker (``PARTCB_MUMPS_POLL_S``): 5 ms costs nothing
 #: measurable in CPU (a 2-rank job idle for 2 s used 0.5 s of CPU in all) and in latency.
 POLL_S = float(os.environ.get("PARTCB_MUMPS_POLL_S", "0.005"))
+
+#: MUMPS's sequential ordering, ``ICNTL(7)`` (``PARTCB_MUMPS_ORDERING``): PORD (4) by
+#: default. Debian's MUMPS has no METIS/Scotch, and its automatic choice (7) took AMF on the
+#: 1e4 lattice, a 2.5x bigger factor than PORD's (73 vs 29 MB; PARDISO/METIS: 19 MB).
+#: Set 5 (METIS) or 3 (Scotch) for a MUMPS built with them.
+ORDERING = int(os.environ.get("PARTCB_MUMPS_ORDERING", "4"))
 
 #: MUMPS error codes (``INFOG(1)``) turned into a sentence.
 _ERRORS = {
@@ -219,7 +226,7 @@ def _report(ctx) -> dict:
 def _new_context(comm, o: dict):
     ctx = _mumps().DMumpsContext(par=1, sym=o["sym"], comm=comm)  # JOB=-1, collective
     ctx.set_silent()  # ICNTL(1..4): MUMPS prints nothing; errors come back as INFOG
-    ctx.set_icntl(7, 7)  # automatic ordering (PORD on Debian's build, METIS when linked)
+    ctx.set_icntl(7, ORDERING)
     ctx.set_icntl(14, o["mem_relax"])  # % workspace over the analysis estimate
     # SYM=2 (indefinite, for Sturm counts): the ScaLAPACK root would make INFOG(12) a
     # lower bound, so factor the root sequentially and get the exact inertia
