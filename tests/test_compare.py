@@ -152,6 +152,8 @@ def test_compare_paper_end_to_end(tmp_path, capsys):
     got = {(r["method"], r["size"]) for r in runs}
     assert got == {
         ("partitioned", 4),
+        ("partitioned_refined", 4),
+        ("partitioned_refined", 10),
         ("modal", 4),
         ("modal_static", 4),
         ("guyan", 4),
@@ -181,7 +183,7 @@ def test_compare_paper_end_to_end(tmp_path, capsys):
     assert by["partitioned", 10]["step_max"] < by["partitioned", 4]["step_max"]
     assert by["balanced", 4]["states"] == 8
     assert {s["method"] for s in data["skipped"]} == {"craig_bampton", "guyan"}
-    assert (out / "compare.md").read_text().count("| 10 |") == 4
+    assert (out / "compare.md").read_text().count("| 10 |") == 5
     assert (out / "poles_4.png").stat().st_size > 0 and (out / "error_eig_err.png").exists()
     assert "| 4 | guyan |" in capsys.readouterr().out
 

@@ -60,6 +60,7 @@ def _ss_frf(A, B, C, D):
 PART = Partition(np.array([0, 0, 0, 1, 1, 1]))
 ALL_MODES = {
     "partitioned": {"partition": PART, "n_modes": [2, 2], "retained": RETAINED},
+    "partitioned_refined": {"partition": PART, "n_modes": [2, 2], "retained": RETAINED},
     "modal": {"n_modes": N},
     "modal_static": {"n_modes": N},
     "guyan": {"retained": np.arange(N)},

@@ -33,7 +33,8 @@ RETAIN = [12, 40, 41, 97]
 
 
 def _rel(a, b):
-    return float(np.abs(a - b).max() / np.abs(b).max())
+    """Relative difference in the Frobenius (2-) norm."""
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
 
 
 @pytest.fixture(scope="module")

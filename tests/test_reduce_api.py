@@ -43,7 +43,8 @@ def test_reduce_equals_the_cli(truss_files, tmp_path, argv, kwargs):
     )
     assert rc == 0
     cli = load_rom(out)
-    api = partcb.reduce(model, partition=part, solver="splu", **kwargs)
+    # the CLI refines to its default --tol 1e-6
+    api = partcb.reduce(model, partition=part, solver="splu", tol=1e-6, **kwargs)
     # bit-identical: the CLI runs this very call
     for key in ("K_red", "M_red", "B_red", "S1_red", "Phi", "omega2"):
         assert np.array_equal(getattr(api, key), getattr(cli, key)), key

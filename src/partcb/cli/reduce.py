@@ -280,7 +280,8 @@ def _reduce(p: argparse.ArgumentParser):
                 max_steps=args.max_steps,
                 n_target=args.target_modes,
                 sturm=args.sturm,
-                refine_progress=None if args.quiet else _step_line,
+                # a progress line, shown when the progress bars are (stderr a terminal)
+                refine_progress=None if args.quiet or not sys.stderr.isatty() else _step_line,
                 **budget_kw,
             )
             times["reduce"] = time.perf_counter() - t0
