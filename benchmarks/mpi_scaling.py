@@ -53,20 +53,21 @@ def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def build(n_dof: float, solver: str) -> dict:
-    """One ROM build in this process (rank 0 under mpirun)."""
+def build(n_dof: float, solver: str, ooc_mb: float | None = None) -> dict:
+    """One ROM build in this process (rank 0 under mpirun); ``ooc_mb``: out of core."""
     import scipy.sparse as sp
 
     from partcb.methods import reduce
-    from partcb.solvers import factorize
+    from partcb.solvers import factorize, out_of_core
 
     factorize(sp.identity(8, format="csr"), solver=solver).solve(np.ones(8))  # load libs
     model, shape = build_case(n_dof)
     part = make_partition(model, default_subdomains(model.n_dof))
     mem_model = _peak_mb()
     t0 = time.perf_counter()
-    rom = reduce(model, partition=part, n_modes=spread_modes(N_MODES_TOTAL, part.n_subdomains),
-                 solver=solver, keep_T=False)  # fmt: skip
+    with out_of_core(ooc_mb):
+        rom = reduce(model, partition=part, solver=solver, keep_T=False,
+                     n_modes=spread_modes(N_MODES_TOTAL, part.n_subdomains))  # fmt: skip
     t_build = time.perf_counter() - t0
     info = rom.info
     fs = info.get("factor_stats_K_oo") or {}
@@ -81,6 +82,8 @@ def build(n_dof: float, solver: str) -> dict:
         "t_subdomain_modes": info["times_s"]["subdomain_modes"],
         "omega2": rom.omega2[:20].tolist(),
         "peak_mb_rank0_before_reduce": mem_model,
+        "ooc_mb": ooc_mb,
+        "ooc_disk_mb": fs.get("ooc_disk_mb"),
     }
     if solver == "mumps":
         from partcb import mpi
@@ -104,27 +107,31 @@ def child(args) -> int:
     if args.solver == "mumps":
         from partcb import mpi
 
-        rec = mpi.run_distributed(build, args.ndof, "mumps")
+        rec = mpi.run_distributed(build, args.ndof, "mumps", args.ooc)
         if rec is None:  # a worker rank
             return 0
     else:
-        rec = build(args.ndof, args.solver)
+        rec = build(args.ndof, args.solver, args.ooc)
     Path(args.out).write_text(json.dumps(rec))
     return 0
 
 
-def run(cmd: list[str], env: dict) -> None:
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True)
+def run(cmd: list[str], env: dict, cwd: Path) -> None:
+    # cwd: PARDISO writes its out-of-core files (mkl_pardiso_*.bin) to the working folder
+    r = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True)
     if r.returncode:
         raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr[-3000:]}")
 
 
-def bench(n_dof: float, ranks: list[int], tmp: Path) -> list[dict]:
+def bench(n_dof: float, ranks: list[int], tmp: Path, ooc: float | None) -> list[dict]:
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    env.setdefault("MUMPS_OOC_TMPDIR", str(tmp))
     me = [sys.executable, str(Path(__file__).resolve()), "--child", "--ndof", str(n_dof)]
+    if ooc is not None:
+        me += ["--ooc", str(ooc)]
     out = []
     ref = tmp / "pardiso.json"
-    run([*me, "--solver", "pardiso", "--out", str(ref)], env)
+    run([*me, "--solver", "pardiso", "--out", str(ref)], env, tmp)
     out.append(json.loads(ref.read_text()) | {"load": os.getloadavg()[0]})
     for p in ranks:
         f = tmp / f"mumps{p}.json"
@@ -132,7 +139,7 @@ def bench(n_dof: float, ranks: list[int], tmp: Path) -> list[dict]:
         cmd = [shutil.which("mpirun") or "mpirun", "--oversubscribe", "-n", str(p),
                "-x", f"OPENBLAS_NUM_THREADS={threads}", "-x", "PYTHONPATH",
                *me, "--solver", "mumps", "--out", str(f)]  # fmt: skip
-        run(cmd, env)
+        run(cmd, env, tmp)
         rec = json.loads(f.read_text()) | {"load": os.getloadavg()[0], "blas_threads": threads}
         w0, w = np.asarray(out[0]["omega2"]), np.asarray(rec["omega2"])
         rec["omega2_rel_diff_vs_pardiso"] = float(np.max(np.abs(w - w0) / np.abs(w0)))
@@ -144,6 +151,9 @@ def table(records: list[dict]) -> str:
     head = ("| N | solver | ranks | build s | K_oo factor s | solve T s | peak RSS MB per rank | "
             "K_oo factor MB per rank | lowest-20 rel. diff vs PARDISO | load |")  # fmt: skip
     rows = [head, "|" + "---|" * 10]
+    if any(r.get("ooc_mb") for r in records):
+        rows[0] = rows[0].replace("| load |", "| load | on disk MB |")
+        rows[1] += "---|"
     for r in records:
         fac = "/".join("-" if v is None else f"{v:.0f}" for v in r["factor_mb"])
         d = r.get("omega2_rel_diff_vs_pardiso")
@@ -152,6 +162,7 @@ def table(records: list[dict]) -> str:
             f"{r['t_factor_K_oo']:.1f} | {r['t_solve_T']:.1f} | "
             f"{'/'.join(f'{v:.0f}' for v in r['peak_mb'])} | {fac} | "
             f"{'-' if d is None else f'{d:.1e}'} | {r['load']:.1f} |"
+            + (f" {r.get('ooc_disk_mb') or 0:.0f} |" if r.get("ooc_mb") else "")
         )
     return "\n".join(rows)
 
@@ -161,6 +172,7 @@ def main(argv=None) -> int:
     p.add_argument("--sizes", default="1e4,1e5")
     p.add_argument("--ranks", default="1,2", help="MUMPS rank counts (comma-separated)")
     p.add_argument("--json", metavar="FILE")
+    p.add_argument("--ooc", type=float, metavar="MB", help="out of core (PARDISO's in-core MB)")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--ndof", type=float, help=argparse.SUPPRESS)
     p.add_argument("--solver", help=argparse.SUPPRESS)
@@ -172,7 +184,7 @@ def main(argv=None) -> int:
     records = []
     with tempfile.TemporaryDirectory() as tmp:
         for s in args.sizes.split(","):
-            recs = bench(float(s), [int(r) for r in args.ranks.split(",")], Path(tmp))
+            recs = bench(float(s), [int(r) for r in args.ranks.split(",")], Path(tmp), args.ooc)
             records += recs
             print(table(recs), flush=True)
     meta["loadavg_end"] = os.getloadavg()[0]
