@@ -171,8 +171,9 @@ def _mumps():
 def _step(comm, prepare: Callable, call: Callable, report: Callable) -> tuple[list | None, str]:
     """One collective MUMPS step that cannot hang; see the module notes.
 
-    Returns ``(per-rank reports, error text)`` on rank 0 (``""``: no error) and
-    ``(None, error text)`` on the workers.
+    Returns ``(per-rank reports, error text)`` on rank 0 and ``(None, error flag)`` on the
+    workers; the error is ``""`` only if the step succeeded on every rank, so all ranks
+    take the same next step (a Python error on one rank alone must stop all of them).
     """
     from mpi4py import MPI
 
@@ -194,8 +195,9 @@ def _step(comm, prepare: Callable, call: Callable, report: Callable) -> tuple[li
         rep = {"report_error": str(exc)}
     rep["err"] = err
     reps = comm.gather(rep, root=0)
+    failed = comm.allreduce(1 if err else 0, op=MPI.MAX)
     if comm.rank != 0:
-        return None, err
+        return None, "failed" if failed else ""
     return reps, "; ".join(r["err"] for r in reps if r["err"])
 
 
