@@ -184,9 +184,10 @@ def test_mpirun_indefinite_K_is_one_line_exit_2(files, lattice):
 
 
 @needs_mpirun
-def test_mpirun_fault_on_a_worker_is_one_line_exit_2(files):
+@pytest.mark.parametrize("phase", ["job2", "solve"])  # factorization, a solve for T
+def test_mpirun_fault_on_a_worker_is_one_line_exit_2(files, phase):
     r = _mpirun(["reduce", "-K", "K.mtx", "-M", "M.mtx", *ARGS, "--solver", "mumps",
-                 "--out", "x.npz", "-q"], files, {"PARTCB_MUMPS_FAULT": "1:job2"})  # fmt: skip
+                 "--out", "x.npz", "-q"], files, {"PARTCB_MUMPS_FAULT": f"1:{phase}"})  # fmt: skip
     assert r.returncode == 2
     lines = _partcb_lines(r.stderr)
     assert len(lines) == 1 and "rank 1: MemoryError: injected fault" in lines[0], r.stderr
