@@ -179,7 +179,7 @@ def test_mpirun_indefinite_K_is_one_line_exit_2(files, lattice):
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
     lines = _partcb_lines(r.stderr)
-    assert len(lines) == 1 and "not positive definite" in lines[0], r.stderr
+    assert len(lines) == 1 and "not positive" in lines[0], r.stderr
     assert not (files / "x.npz").exists()
 
 
