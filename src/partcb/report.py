@@ -67,8 +67,9 @@ def write_outputs(res: dict, out: str | Path, plots: bool = True) -> list[str]:
     md = [
         f"# partcb compare: {res['model']['name']} ({res['model']['n_dof']} DOF)",
         "",
-        f"Reference: the complete model, all modes, modal damping xi = {res['settings']['xi']} "
-        f"on every mode of every model; LQG weights {res['settings']['weights']}.",
+        f"Reference: {_reference_words(res['reference'])}, modal damping xi = "
+        f"{res['settings']['xi']} on every mode of every model; LQG weights "
+        f"{res['settings']['weights']}; closed loops on {res['reference']['closed_loop_on']}.",
         "",
         res["table"],
     ]
@@ -110,3 +111,15 @@ def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool 
             ax.figure.savefig(out / name, dpi=120)
             files.append(out / name)
     return files
+
+
+def _reference_words(ref: dict) -> str:
+    """What the comparison's reference is, and its own error where it is not exact."""
+    if ref.get("kind", "dense") == "dense":
+        return "the complete model, all modes"
+    e = ref["own_error"]
+    return (
+        f"the lowest {e['n_modes']} modes (up to {e['f_max_hz']:.4g} Hz) plus the static "
+        f"response of the others; its own error (change from half as many modes): step "
+        f"{e['step']:.1e}, impulse {e['impulse']:.1e}, FRF {e['frf']:.1e}"
+    )
