@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from partcb.certify import sturm_check, sturm_shift
-from partcb.errors import CertificateError
+from partcb.errors import CertificateError, PartcbError
 from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
 from partcb.rom import project
@@ -167,8 +167,8 @@ def test_inertia_matches_dense_on_every_backend(solver):
     A = sp.csr_matrix(model.K - sigma * model.M)
     try:
         n_pos, n_neg, n_zero, backend = inertia(A, solver=solver)
-    except Exception as exc:  # SuperLU may pivot off the diagonal: then it must say so
-        assert "inertia" in str(exc)
+    except PartcbError as exc:  # SuperLU may pivot off the diagonal: then it must say so
+        assert solver in ("splu", "cholmod") and "inertia" in str(exc)
         return
     assert (n_neg, n_zero) == (21, 0)
     assert n_pos == model.n_dof - 21

@@ -47,7 +47,6 @@ __all__ = [
     "Interior",
     "CertificateError",
     "ritz_bounds",
-    "certify_rom",
     "SturmResult",
     "sturm_check",
     "sturm_rom",
@@ -275,28 +274,6 @@ def ritz_bounds(
             out["rigid"] = rigid
     out["eps"] = eps
     return out
-
-
-def certify_rom(rom, interior: Interior, *, proved: tuple[int, float] | None = None) -> dict:
-    """`ritz_bounds` for every eigenvalue of a reduced model that keeps its basis ``T``.
-
-    Parameters
-    ----------
-    rom : ReducedModel
-        With ``T`` and ``Phi`` (``Phi' M* Phi = I``).
-    interior : Interior
-    proved : (n, sigma), optional
-        A passed Sturm count (see `ritz_bounds`).
-
-    Returns
-    -------
-    dict
-        As `ritz_bounds`, one entry per reduced eigenvalue (same order as ``omega2``).
-    """
-    if getattr(rom, "T", None) is None:
-        raise CertificateError("certificates need the basis T (keep_T=True / --save-T)")
-    X = rom.T @ rom.Phi
-    return ritz_bounds(rom.omega2, X, interior, proved=proved)
 
 
 @dataclass(frozen=True)

@@ -241,7 +241,9 @@ def reference(
         (A, B, C, D), w2, Phi = full_state_space(model, xi)
     else:
         n_ref = int(min(n_modes or max(40, 4 * band_modes), model.n_dof - 1))
-        w2, Phi = lowest_modes(model.K, model.M, n_ref, solver=solver)
+        # one factor of K serves the shift-invert modes and the static gain below
+        F_K = factorize(model.K, solver=solver, name="K")
+        w2, Phi = lowest_modes(model.K, model.M, n_ref, factor=F_K)
     if is_rigid(w2[:1], w2[-1]).any():
         raise ModelError(
             "the complete model has rigid-body modes (omega^2 ~ 0): the responses, FRF "
@@ -258,7 +260,8 @@ def reference(
     t = np.linspace(0.0, float(t_final), int(n_t))
     k = min(band_modes, w2.size) - 1
     omega = frequency_grid(w2, band_factor * np.sqrt(w2[k]))
-    F_K = factorize(model.K, solver=solver, name="K")
+    if dense:
+        F_K = factorize(model.K, solver=solver, name="K")
     G0 = np.asarray(model.S1 @ F_K.solve(model.B0.toarray()))
 
     def quantities(sys: ModalSystem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

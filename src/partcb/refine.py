@@ -24,7 +24,7 @@ import scipy.linalg as sla
 
 from .certify import Interior, ritz_bounds
 
-__all__ = ["RefineResult", "refine_basis", "small_eigh", "target_count", "DEFAULT_MAX_STEPS"]
+__all__ = ["RefineResult", "refine_basis", "target_count", "DEFAULT_MAX_STEPS"]
 
 #: Most Krylov steps when a tolerance is asked for.
 DEFAULT_MAX_STEPS = 8
@@ -98,7 +98,7 @@ def target_count(theta: np.ndarray, n_q: int, cutoff: float | None) -> int:
     return int(min(max(np.sum(theta <= cutoff), 1), cap))
 
 
-def small_eigh(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _small_eigh(K: np.ndarray, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Dense generalized eigen-solve of a projected pencil, on one BLAS thread.
 
     Projected pencils are a few hundred wide: threads gain nothing there, and OpenBLAS's
@@ -224,7 +224,7 @@ def refine_basis(
         m = S.shape[1]
         KB = np.block([[KSS, KSF], [KSF.T, KFF]])
         MB = np.block([[MSS, MSF], [MSF.T, MFF]])
-        theta, Y = small_eigh(KB, MB)
+        theta, Y = _small_eigh(KB, MB)
         if n_target is None:
             n_target = target_count(theta, n_q, cutoff)
         n_target = int(min(max(n_target, 1), n_q))
