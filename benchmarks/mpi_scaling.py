@@ -13,9 +13,17 @@ peak RSS per rank (``ru_maxrss`` of each rank, read at the end), the K_oo factor
 difference of the MUMPS ROM from the PARDISO one. Same case as ``scaling.py``: lattice
 ``(2a, a, a)``, METIS subdomains, 96 modes + 4 retained, the paper's basis (no refinement).
 
+Options: ``--mumps-ooc`` puts MUMPS's factor out of core while PARDISO stays in core (two
+ranks on one 24 GB machine cannot hold the 1e6 factor in core: MUMPS's analysis estimates
+14.0 + 14.5 GB); ``--tol 1e-6`` builds the refined ROM (lowest ``--target`` 20 modes
+certified) and records its bound; ``--no-pardiso`` skips the single-process build (2e6
+does not fit in core).
+
 Usage::
 
     python benchmarks/mpi_scaling.py --sizes 1e4,1e5 --ranks 1,2 --json mpi.json
+    python benchmarks/mpi_scaling.py --sizes 1e6 --ranks 2 --mumps-ooc --json mpi1e6.json
+    python benchmarks/mpi_scaling.py --sizes 2e6 --ranks 2 --mumps-ooc --no-pardiso --tol 1e-6
 
 Root needs ``OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1`` (set here). BLAS
 threads per rank: ``cores // P``.
@@ -53,7 +61,9 @@ def _peak_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
-def build(n_dof: float, solver: str, ooc_mb: float | None = None) -> dict:
+def build(
+    n_dof: float, solver: str, ooc_mb: float | None = None, tol: float = 0.0, n_target: int = 20
+) -> dict:
     """One ROM build in this process (rank 0 under mpirun); ``ooc_mb``: out of core."""
     import scipy.sparse as sp
 
@@ -66,7 +76,8 @@ def build(n_dof: float, solver: str, ooc_mb: float | None = None) -> dict:
     mem_model = _peak_mb()
     t0 = time.perf_counter()
     with out_of_core(ooc_mb):
-        rom = reduce(model, partition=part, solver=solver, keep_T=False,
+        rom = reduce(model, partition=part, solver=solver, keep_T=False, tol=tol,
+                     n_target=n_target if tol else None,
                      n_modes=spread_modes(N_MODES_TOTAL, part.n_subdomains))  # fmt: skip
     t_build = time.perf_counter() - t0
     info = rom.info
@@ -84,6 +95,11 @@ def build(n_dof: float, solver: str, ooc_mb: float | None = None) -> dict:
         "peak_mb_rank0_before_reduce": mem_model,
         "ooc_mb": ooc_mb,
         "ooc_disk_mb": fs.get("ooc_disk_mb"),
+        "ordering": fs.get("ordering", "metis (PARDISO's)"),
+        "t_ordering": fs.get("t_ordering"),
+        "tol": tol,
+        "refine": info.get("refine"),
+        "bound20": None if rom.error_bound is None else float(max(rom.error_bound[:20])),
     }
     if solver == "mumps":
         from partcb import mpi
@@ -107,11 +123,11 @@ def child(args) -> int:
     if args.solver == "mumps":
         from partcb import mpi
 
-        rec = mpi.run_distributed(build, args.ndof, "mumps", args.ooc)
+        rec = mpi.run_distributed(build, args.ndof, "mumps", args.ooc, args.tol, args.target)
         if rec is None:  # a worker rank
             return 0
     else:
-        rec = build(args.ndof, args.solver, args.ooc)
+        rec = build(args.ndof, args.solver, args.ooc, args.tol, args.target)
     Path(args.out).write_text(json.dumps(rec))
     return 0
 
@@ -123,16 +139,20 @@ def run(cmd: list[str], env: dict, cwd: Path) -> None:
         raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr[-3000:]}")
 
 
-def bench(n_dof: float, ranks: list[int], tmp: Path, ooc: float | None) -> list[dict]:
+def bench(n_dof: float, ranks: list[int], tmp: Path, args) -> list[dict]:
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     env.setdefault("MUMPS_OOC_TMPDIR", str(tmp))
-    me = [sys.executable, str(Path(__file__).resolve()), "--child", "--ndof", str(n_dof)]
-    if ooc is not None:
-        me += ["--ooc", str(ooc)]
+    me = [sys.executable, str(Path(__file__).resolve()), "--child", "--ndof", str(n_dof),
+          "--tol", str(args.tol), "--target", str(args.target)]  # fmt: skip
+    if args.ooc is not None:
+        me += ["--ooc", str(args.ooc)]
     out = []
-    ref = tmp / "pardiso.json"
-    run([*me, "--solver", "pardiso", "--out", str(ref)], env, tmp)
-    out.append(json.loads(ref.read_text()) | {"load": os.getloadavg()[0]})
+    if not args.no_pardiso:
+        ref = tmp / "pardiso.json"
+        run([*me, "--solver", "pardiso", "--out", str(ref)], env, tmp)
+        out.append(json.loads(ref.read_text()) | {"load": os.getloadavg()[0]})
+    if args.mumps_ooc and args.ooc is None:
+        me += ["--ooc", "1"]  # MUMPS takes no in-core size: any value means out of core
     for p in ranks:
         f = tmp / f"mumps{p}.json"
         threads = str(max(1, (os.cpu_count() or 1) // p))
@@ -141,28 +161,32 @@ def bench(n_dof: float, ranks: list[int], tmp: Path, ooc: float | None) -> list[
                *me, "--solver", "mumps", "--out", str(f)]  # fmt: skip
         run(cmd, env, tmp)
         rec = json.loads(f.read_text()) | {"load": os.getloadavg()[0], "blas_threads": threads}
-        w0, w = np.asarray(out[0]["omega2"]), np.asarray(rec["omega2"])
-        rec["omega2_rel_diff_vs_pardiso"] = float(np.max(np.abs(w - w0) / np.abs(w0)))
+        if out and out[0]["solver"] == "pardiso":
+            w0, w = np.asarray(out[0]["omega2"]), np.asarray(rec["omega2"])
+            rec["omega2_rel_diff_vs_pardiso"] = float(np.max(np.abs(w - w0) / np.abs(w0)))
         out.append(rec)
     return out
 
 
 def table(records: list[dict]) -> str:
-    head = ("| N | solver | ranks | build s | K_oo factor s | solve T s | peak RSS MB per rank | "
-            "K_oo factor MB per rank | lowest-20 rel. diff vs PARDISO | load |")  # fmt: skip
-    rows = [head, "|" + "---|" * 10]
-    if any(r.get("ooc_mb") for r in records):
-        rows[0] = rows[0].replace("| load |", "| load | on disk MB |")
-        rows[1] += "---|"
+    head = ("| N | solver | ranks | ordering | out of core | build s | K_oo factor s | solve T s | "
+            "peak RSS MB per rank | K_oo factor MB per rank | on disk MB | "
+            "lowest-20 rel. diff vs PARDISO | refine steps | bound20 | load |")  # fmt: skip
+    rows = [head, "|" + "---|" * 15]
     for r in records:
         fac = "/".join("-" if v is None else f"{v:.0f}" for v in r["factor_mb"])
         d = r.get("omega2_rel_diff_vs_pardiso")
+        ooc = r.get("ooc_mb") is not None
+        ref = r.get("refine") or {}
+        b = r.get("bound20")
         rows.append(
-            f"| {r['n_dof']:,} | {r['solver']} | {r['ranks']} | {r['t_build']:.1f} | "
+            f"| {r['n_dof']:,} | {r['solver']} | {r['ranks']} | {r.get('ordering', '-')} | "
+            f"{'yes' if ooc else 'no'} | {r['t_build']:.1f} | "
             f"{r['t_factor_K_oo']:.1f} | {r['t_solve_T']:.1f} | "
             f"{'/'.join(f'{v:.0f}' for v in r['peak_mb'])} | {fac} | "
-            f"{'-' if d is None else f'{d:.1e}'} | {r['load']:.1f} |"
-            + (f" {r.get('ooc_disk_mb') or 0:.0f} |" if r.get("ooc_mb") else "")
+            f"{(r.get('ooc_disk_mb') or 0) if ooc else 0:.0f} | "
+            f"{'-' if d is None else f'{d:.1e}'} | {ref.get('steps', '-')} | "
+            f"{'-' if b is None else f'{b:.1e}'} | {r['load']:.1f} |"
         )
     return "\n".join(rows)
 
@@ -173,6 +197,10 @@ def main(argv=None) -> int:
     p.add_argument("--ranks", default="1,2", help="MUMPS rank counts (comma-separated)")
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--ooc", type=float, metavar="MB", help="out of core (PARDISO's in-core MB)")
+    p.add_argument("--mumps-ooc", action="store_true", help="MUMPS out of core, PARDISO in core")
+    p.add_argument("--no-pardiso", action="store_true", help="skip the single-process build")
+    p.add_argument("--tol", type=float, default=0.0, help="refine to this tolerance (0: none)")
+    p.add_argument("--target", type=int, default=20, help="modes --tol applies to")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--ndof", type=float, help=argparse.SUPPRESS)
     p.add_argument("--solver", help=argparse.SUPPRESS)
@@ -184,7 +212,7 @@ def main(argv=None) -> int:
     records = []
     with tempfile.TemporaryDirectory() as tmp:
         for s in args.sizes.split(","):
-            recs = bench(float(s), [int(r) for r in args.ranks.split(",")], Path(tmp), args.ooc)
+            recs = bench(float(s), [int(r) for r in args.ranks.split(",")], Path(tmp), args)
             records += recs
             print(table(recs), flush=True)
     meta["loadavg_end"] = os.getloadavg()[0]

@@ -28,6 +28,7 @@ collective started from a finalizer, in the middle of another collective, would 
 from __future__ import annotations
 
 import atexit
+import importlib.util
 import os
 import resource
 import tempfile
@@ -63,11 +64,13 @@ _CMD_TAG = 7301
 #: measurable in CPU (a 2-rank job idle for 2 s used 0.5 s of CPU in all) and in latency.
 POLL_S = float(os.environ.get("PARTCB_MUMPS_POLL_S", "0.005"))
 
-#: MUMPS's sequential ordering, ``ICNTL(7)`` (``PARTCB_MUMPS_ORDERING``): PORD (4) by
-#: default. Debian's MUMPS has no METIS/Scotch, and its automatic choice (7) took AMF on the
-#: 1e4 lattice, a 2.5x bigger factor than PORD's (73 vs 29 MB; PARDISO/METIS: 19 MB).
-#: Set 5 (METIS) or 3 (Scotch) for a MUMPS built with them.
-ORDERING = int(os.environ.get("PARTCB_MUMPS_ORDERING", "4"))
+#: The fill-reducing ordering (``PARTCB_MUMPS_ORDERING``). ``"metis"`` (default): METIS
+#: nested dissection computed by pymetis on rank 0 and handed to MUMPS as its ordering
+#: (``ICNTL(7)=1``, ``PERM_IN``), because Debian's MUMPS is built without METIS and Scotch.
+#: On the 1e5 lattice the factor is 749 MB with it, 936 MB with PORD, 652 MB with PARDISO's
+#: own METIS; MUMPS's automatic choice (7) took AMF at 1e4, 2.5x PORD's factor. A number
+#: is passed as ``ICNTL(7)`` itself: 4 (PORD), or 5/3 for a MUMPS built with METIS/Scotch.
+ORDERING = os.environ.get("PARTCB_MUMPS_ORDERING", "metis").strip().lower()
 
 #: MUMPS error codes (``INFOG(1)``) turned into a sentence.
 _ERRORS = {
@@ -85,6 +88,8 @@ _ERRORS = {
     -40: "not positive definite (a negative or zero pivot in the ScaLAPACK root)",
     -90: "out-of-core I/O error: check that MUMPS_OOC_TMPDIR exists, is writable and has room",
 }
+#: MUMPS's own orderings by their ``INFOG(7)`` number
+_ORDERINGS = {0: "amd", 2: "amf", 3: "scotch", 4: "pord", 5: "metis", 6: "qamd"}
 #: Codes that mean the matrix, not the machine, is at fault.
 _SINGULAR = (-6, -10, -40)
 
@@ -225,10 +230,32 @@ def _report(ctx) -> dict:
     }
 
 
+def _metis_order(U: sp.coo_matrix) -> np.ndarray:
+    """One-based position of each variable in a METIS nested-dissection pivot order.
+
+    That is MUMPS's ``PERM_IN`` (``PERM_IN(i)`` = position of variable i), METIS's
+    ``iperm``; the graph is the matrix's pattern without its diagonal.
+    """
+    import pymetis
+
+    n = U.shape[0]
+    off = U.row != U.col
+    r, c = U.row[off], U.col[off]
+    G = sp.csr_matrix(
+        (np.ones(2 * r.size, dtype=np.int8), (np.r_[r, c], np.r_[c, r])), shape=(n, n)
+    )
+    G.sum_duplicates()
+    adj = pymetis.CSRAdjacency(
+        adj_starts=G.indptr.astype(np.int32), adjacent=G.indices.astype(np.int32)
+    )
+    _, iperm = pymetis.nested_dissection(adjacency=adj)
+    return np.asarray(iperm, dtype=np.int32) + 1
+
+
 def _new_context(comm, o: dict):
     ctx = _mumps().DMumpsContext(par=1, sym=o["sym"], comm=comm)  # JOB=-1, collective
     ctx.set_silent()  # ICNTL(1..4): MUMPS prints nothing; errors come back as INFOG
-    ctx.set_icntl(7, ORDERING)
+    ctx.set_icntl(7, 1 if o["ordering"] == "metis" else int(o["ordering"]))
     ctx.set_icntl(14, o["mem_relax"])  # % workspace over the analysis estimate
     # SYM=2 (indefinite, for Sturm counts): the ScaLAPACK root would make INFOG(12) a
     # lower bound, so factor the root sequentially and get the exact inertia
@@ -431,9 +458,13 @@ class MumpsFactor:
         tmpdir = ooc_tmpdir or os.environ.get("MUMPS_OOC_TMPDIR") or tempfile.gettempdir()
         self.fid = fid = _next_fid[0]
         _next_fid[0] += 1
-        o = dict(fid=fid, sym=1 if definite else 2, mem_relax=int(mem_relax),
+        ordering = ORDERING
+        if ordering == "metis" and importlib.util.find_spec("pymetis") is None:
+            ordering = "4"  # PORD, MUMPS's own; the factor stats name the ordering used
+        o = dict(fid=fid, sym=1 if definite else 2, mem_relax=int(mem_relax), ordering=ordering,
                  ooc=bool(out_of_core), ooc_tmpdir=os.path.abspath(tmpdir))  # fmt: skip
         self.ctx = None
+        self.t_ordering = 0.0
         _send(comm, (_FACTOR, o))
         box: dict = {}
         _, err = _step(comm, lambda: None, lambda: box.update(ctx=_new_context(comm, o)), dict)
@@ -449,6 +480,12 @@ class MumpsFactor:
         def set_matrix() -> None:
             ctx.set_shape(n)
             ctx.set_centralized_assembled(irn, jcn, a)
+            if ordering == "metis":
+                t = time.perf_counter()
+                perm = _metis_order(sp.coo_matrix((a, (irn - 1, jcn - 1)), shape=(n, n)))
+                ctx.id.perm_in = ctx.cast_array(perm)
+                ctx._refs["perm_in"] = perm
+                self.t_ordering = time.perf_counter() - t
 
         t0 = time.perf_counter()
         _, err = _step(comm, set_matrix, lambda: ctx.run(job=1), lambda: _report(ctx))
@@ -464,12 +501,14 @@ class MumpsFactor:
         ctx._refs.pop("a", None)
         ctx._refs.pop("irn", None)
         ctx._refs.pop("jcn", None)
+        ctx._refs.pop("perm_in", None)
         g = ctx.get_infog
         self.factor_nnz = int(_mega(g(29)))
         self.n_neg = int(g(12))
         self.n_null = int(g(28)) if not definite else 0
         self.ooc_disk_mb = float(ctx.get_rinfog(16)) if out_of_core else 0.0
-        self.ordering = int(g(7))
+        #: the ordering used: "metis" (pymetis), else MUMPS's INFOG(7) as a name
+        self.ordering = ordering if ordering == "metis" else _ORDERINGS.get(g(7), str(g(7)))
         self.ranks: list[dict] = reps or []
 
     def _fail(self, phase: str, err: str):

@@ -416,8 +416,10 @@ def _build_mumps(
             ranks=len(f.ranks),
             factor_mb_per_rank=[r["factor_mb"] for r in f.ranks],
             peak_rss_mb_per_rank=[r["peak_rss_mb"] for r in f.ranks],
+            t_ordering=f.t_ordering,
             t_analysis=f.t_analysis,
             t_factor=f.t_factor,
+            ordering=f.ordering,
         )
         if ooc_mb is not None:
             stats.update(out_of_core=True, ooc_disk_mb=f.ooc_disk_mb)
