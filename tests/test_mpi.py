@@ -60,6 +60,24 @@ def test_block_solve_matches_reference(lattice):
     assert F.stats["ranks"] == 1 and len(F.stats["factor_mb_per_rank"]) == 1
 
 
+def test_metis_ordering_is_a_permutation_and_beats_pord(monkeypatch):
+    from partcb import mpi
+
+    K = partcb.lattice_truss(24, 8, 8).K  # 4,416 DOF: big enough for orderings to differ
+    perm = mpi._metis_order(sp.triu(K, format="coo"))
+    assert np.array_equal(np.sort(perm), np.arange(1, K.shape[0] + 1))
+    B = np.random.default_rng(2).standard_normal((K.shape[0], 3))
+    F = solvers.factorize(K, "mumps", "K")
+    assert F.stats["ordering"] == "metis" and F.stats["t_ordering"] > 0
+    monkeypatch.setattr(mpi, "ORDERING", "4")
+    G = solvers.factorize(K, "mumps", "K")
+    assert G.stats["ordering"] == "pord"
+    # METIS's nested dissection is what makes MUMPS's factor as small as PARDISO's
+    assert F.factor_nnz < 0.95 * G.factor_nnz
+    X0 = solvers.factorize(K, REF, "K").solve(B)
+    assert _rel(F.solve(B), X0) < 1e-12 and _rel(G.solve(B), X0) < 1e-12
+
+
 def test_reduced_model_matches_reference(lattice):
     part = metis_partition(lattice, 4)
     kw = dict(partition=part, n_modes=40, retained=np.array(RETAIN))

@@ -146,3 +146,30 @@ def test_thick_restart_keeps_the_answer(truss, monkeypatch):
     err = np.abs(rom.omega2[:10] - w[:10]) / w[:10]
     assert err.max() <= 1e-9
     assert np.all(err <= rom.error_bound[:10] + 1e-12)
+
+
+def test_overwriting_T_gives_the_copy_s_basis(truss, monkeypatch):
+    """The build refines T in place (memory at scale); a copy must give the same basis."""
+    import partcb.methods.partitioned as mp
+    from partcb.refine import refine_basis
+
+    pt, part, _, _ = truss
+    seen = {}
+
+    def spy(T, *a, **kw):
+        before = T.copy()
+        res = refine_basis(T, *a, **kw)
+        seen[kw["overwrite_T"]] = (before, T, res.T)
+        return res
+
+    monkeypatch.setattr(mp, "refine_basis", spy)
+    b_in = partitioned_basis(pt.model, part, [10, 20], tol=1e-10)
+    monkeypatch.setattr(
+        mp, "refine_basis", lambda *a, **kw: spy(*a, **{**kw, "overwrite_T": False})
+    )
+    b_copy = partitioned_basis(pt.model, part, [10, 20], tol=1e-10)
+    before, T_in, out = seen[True]
+    assert out is T_in and not np.array_equal(before, T_in)  # written in place
+    before, T_in, out = seen[False]
+    assert out is not T_in and np.array_equal(before, T_in)  # left alone
+    assert np.array_equal(b_in.T, b_copy.T)

@@ -245,10 +245,12 @@ def _metis_order(U: sp.coo_matrix) -> np.ndarray:
         (np.ones(2 * r.size, dtype=np.int8), (np.r_[r, c], np.r_[c, r])), shape=(n, n)
     )
     G.sum_duplicates()
-    adj = pymetis.CSRAdjacency(
-        adj_starts=G.indptr.astype(np.int32), adjacent=G.indices.astype(np.int32)
-    )
-    _, iperm = pymetis.nested_dissection(adjacency=adj)
+    xadj, adjncy = G.indptr.astype(np.int32), G.indices.astype(np.int32)
+    if hasattr(pymetis, "CSRAdjacency"):
+        graph = {"adjacency": pymetis.CSRAdjacency(adj_starts=xadj, adjacent=adjncy)}
+    else:  # pragma: no cover - pymetis < 2025.2
+        graph = {"xadj": xadj, "adjncy": adjncy}
+    _, iperm = pymetis.nested_dissection(**graph)
     return np.asarray(iperm, dtype=np.int32) + 1
 
 

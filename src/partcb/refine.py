@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.sparse as sp
 
 from .certify import Interior, ritz_bounds
 
@@ -160,6 +161,8 @@ def refine_basis(
     block: int | None = None,
     max_dim: int | None = None,
     progress: Callable[[int, float], None] | None = None,
+    blocks: tuple[sp.spmatrix, sp.spmatrix] | None = None,
+    overwrite_T: bool = False,
 ) -> RefineResult:
     """Block Krylov refinement of the modal columns of a partitioned basis.
 
@@ -196,6 +199,12 @@ def refine_basis(
         lowest Ritz vectors (thick restart), so the memory stays at a few times that of T.
     progress : callable, optional
         Called as ``progress(step, largest_bound)`` after each step.
+    blocks : (K_oo, M_oo), optional
+        The build's interior blocks of K and M, if it holds them (else they are sliced
+        again: two more copies of the matrices).
+    overwrite_T : bool
+        Write the refined columns into ``T`` itself instead of a copy (a large model's
+        build, which discards the unrefined basis, saves one N x N_r array).
 
     Returns
     -------
@@ -206,14 +215,21 @@ def refine_basis(
     if n_q == 0:
         return RefineResult(T, 0)
     K, M = interior.K, interior.M
-    K_oo = K[o][:, o]
-    M_o = M[o]
-    M_oo = M_o[:, o]
+    K_oo, M_oo = blocks if blocks is not None else (K[o][:, o], M[o][:, o])
     Fx = T[:, fixed_cols]  # N x f: Psi and the rigid-body null space, never changed
     KF, MF = K @ Fx, M @ Fx
     KFF, MFF = Fx.T @ KF, Fx.T @ MF
-    U = T[o][:, q_cols]
-    S = U @ _svqb(U)
+    cap = max_dim or 4 * n_q + 32
+    # the space lives in one column-major buffer: growing it adds columns in place
+    # (np.hstack copied the whole space each step, twice its size at the peak), and the
+    # pages of columns never reached are never touched, so never resident. A restart keeps
+    # at most max(n_q, cap - block) columns and a block is at most n_q wide.
+    buf = np.empty((o.size, max(cap, 2 * n_q)), order="F")
+    U = T[np.ix_(o, q_cols)]
+    P = _svqb(U)
+    np.matmul(U, P, out=buf[:, : P.shape[1]])
+    del U
+    S = buf[:, : P.shape[1]]
     KS = K_oo @ S
     KSS, MSS = S.T @ KS, S.T @ (M_oo @ S)
     del KS
@@ -255,13 +271,13 @@ def refine_basis(
         W = _orthonormalise(W, S)
         if W.shape[1] == 0:
             break  # the space is invariant: nothing new to add
-        cap = max_dim or 4 * n_q + 32
         if m + W.shape[1] > cap:
             # thick restart: keep the lowest Ritz vectors' S parts (W is orthogonal to the
             # old span, so to theirs too); the projections follow by small products
             Z = Y[:m, : max(n_q, min(m, cap - W.shape[1]))]
             Z = Z @ _svqb(S @ Z)
-            S = S @ Z
+            buf[:, : Z.shape[1]] = S @ Z
+            S = buf[:, : Z.shape[1]]
             KSS, MSS, KSF, MSF = Z.T @ KSS @ Z, Z.T @ MSS @ Z, Z.T @ KSF, Z.T @ MSF
         KW, MW = K_oo @ W, M_oo @ W
         KSW, MSW = S.T @ KW, S.T @ MW
@@ -269,12 +285,17 @@ def refine_basis(
         MSS = np.block([[MSS, MSW], [MSW.T, W.T @ MW]])
         KSF = np.vstack([KSF, W.T @ KF[o]])
         MSF = np.vstack([MSF, W.T @ MF[o]])
-        S = np.hstack([S, W])
+        m = S.shape[1]
+        buf[:, m : m + W.shape[1]] = W
+        S = buf[:, : m + W.shape[1]]
         steps += 1
-    T_new = T.copy()
-    T_new[np.ix_(o, q_cols)] = _modal_part(S, Y[:m], n_q, M_oo)
+    Q = _modal_part(S, Y[:m], n_q, M_oo)
+    n_space = int(S.shape[1])
+    del S, buf
+    T_new = T if overwrite_T else T.copy()
+    T_new[np.ix_(o, q_cols)] = Q
     ok = bound[:n_target] <= tol
-    return RefineResult(T_new, steps, history, bound, n_target, ok, int(S.shape[1]))
+    return RefineResult(T_new, steps, history, bound, n_target, ok, n_space)
 
 
 def _modal_part(S: np.ndarray, Y_S: np.ndarray, n_q: int, M_oo) -> np.ndarray:
@@ -285,10 +306,14 @@ def _modal_part(S: np.ndarray, Y_S: np.ndarray, n_q: int, M_oo) -> np.ndarray:
     next one, so the basis keeps full rank.
     """
     cand = S @ Y_S[:, :n_q]
-    Mc = M_oo @ cand
-    nrm = np.sqrt(np.einsum("ij,ij->j", cand, Mc))
-    if np.all(nrm > 0) and np.linalg.eigvalsh(cand.T @ Mc / np.outer(nrm, nrm))[0] > 1e-12:
-        return cand / nrm  # the usual case: the lowest n_q are independent
+    # the M-Gram matrix in column chunks: M_oo @ cand whole would be one more N x n_q
+    Gm = np.empty((n_q, n_q))
+    for j in range(0, n_q, 16):
+        Gm[:, j : j + 16] = cand.T @ (M_oo @ cand[:, j : j + 16])
+    nrm = np.sqrt(np.maximum(np.diag(Gm), 0.0))
+    if np.all(nrm > 0) and np.linalg.eigvalsh(Gm / np.outer(nrm, nrm))[0] > 1e-12:
+        cand /= nrm
+        return cand  # the usual case: the lowest n_q are independent
     cand = S @ Y_S
     nrm = np.sqrt(np.einsum("ij,ij->j", cand, M_oo @ cand))
     chosen: list[int] = []

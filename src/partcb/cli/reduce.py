@@ -373,8 +373,11 @@ def _reduce(p: argparse.ArgumentParser):
             say(args, f"out-of-core: {fs['ooc_disk_mb']:.0f} MB of the K_oo factor on disk")
         if fs.get("ranks", 1) > 1:
             per = " / ".join(f"{v:.0f}" for v in fs["factor_mb_per_rank"])
-            say(args, f"K_oo factor per MPI rank [MB]: {per} ({info.get('solver')}, "
-                      f"{fs.get('ordering', '?')} ordering)")
+            say(
+                args,
+                f"K_oo factor per MPI rank [MB]: {per} ({info.get('solver')}, "
+                f"{fs.get('ordering', '?')} ordering)",
+            )
         say(args, f"peak memory: {peak_rss_mb():.0f} MB (this process; workers apart)")
         say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
         if args.check:

@@ -483,6 +483,8 @@ def partitioned_basis(
                 cutoff=cutoff_omega2,
                 max_steps=max_steps,
                 progress=progress,
+                blocks=(K_oo, M_oo),
+                overwrite_T=True,  # the unrefined T is not used again
             )
             T = refined.T
             times["refine"] = time.perf_counter() - t0
