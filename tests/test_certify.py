@@ -177,3 +177,27 @@ def test_inertia_matches_dense_on_every_backend(solver):
 def test_sturm_shift_refuses_nonsense():
     with pytest.raises(CertificateError):
         sturm_shift(np.array([1.0, 2.0]), np.array([1.0, 2.0]), 0)
+
+
+def test_chunked_certificate_equals_one_block(monkeypatch):
+    """The certificate works in column chunks (memory at scale); one chunk gives the same.
+
+    80 ROM modes of a 1,188-DOF lattice: 3 chunks of residuals and 2 solve blocks.
+    """
+    from partcb import certify, lattice_truss
+
+    model = lattice_truss(12, 6, 6)
+    part = metis_partition(model, 4)
+
+    def bounds():
+        basis = partitioned_basis(model, part, [20, 20, 20, 20], retained=[5, 77], certify=True)
+        return project(model, basis, method="p").info["certificate"]
+
+    chunked = bounds()
+    assert len(chunked["error_bound"]) > 64  # more than one solve block, 3 chunks
+    monkeypatch.setattr(certify, "CHUNK", 10_000)
+    monkeypatch.setattr(certify, "SOLVE_CHUNK", 10_000)
+    whole = bounds()
+    for key in ("error_bound", "linear_bound", "lower"):
+        a, b = np.asarray(chunked[key]), np.asarray(whole[key])
+        assert np.allclose(a, b, rtol=1e-9, atol=0), key

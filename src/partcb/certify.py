@@ -134,9 +134,16 @@ class Interior:
             block of the refinement.
         """
         Y = np.asarray(Y, dtype=float)
-        A_o = self.factor.solve(np.asfortranarray(Y[self.o]))
+        if Y.ndim == 1:
+            V, A_o = self.solve(Y[:, None])
+            return V[:, 0], A_o[:, 0]
         V = np.zeros_like(Y)
-        V[self.o] = A_o
+        A_o = np.empty((self.o.size, Y.shape[1]))
+        for J in _chunks(Y.shape[1], SOLVE_CHUNK):
+            # column blocks: the solver's copies of a block, not of all N_r columns
+            A = self.factor.solve(np.asfortranarray(Y[self.o, J]))
+            A_o[:, J] = A
+            V[self.o, J] = A
         if self.s.size:
             g = Y[self.s] + self.Psi_o.T @ Y[self.o]
             if not self.definite:
@@ -147,6 +154,18 @@ class Interior:
             V[self.o] += self.Psi_o @ a_s
             V[self.s] = a_s
         return V, A_o
+
+
+#: Columns per chunk of the certificate's N x k temporaries.
+CHUNK = 32
+#: Right-hand sides per solve of `Interior` (PARDISO reaches its per-vector speed by
+#: ~32-64; an out-of-core factor is read once per solve).
+SOLVE_CHUNK = 64
+
+
+def _chunks(k: int, size: int | None = None) -> list[slice]:
+    size = size or CHUNK
+    return [slice(j, min(j + size, k)) for j in range(0, k, size)]
 
 
 def _clusters(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
@@ -208,32 +227,43 @@ def ritz_bounds(
     if np.any(th <= 0):
         raise CertificateError("a Ritz value lies below the build's shift: K is indefinite")
     MX = interior.M @ X if MX is None else MX
-    KX = interior.K @ X - sigma * MX
     if V is None:
         V, _ = interior.solve(MX)
-    # The quadratic bound is about the Rayleigh quotient of X; theta (from the dense
-    # reduced eigen-solve) may differ from it by round-off, which is added back below.
-    xMx = np.einsum("ij,ij->j", X, MX)
-    rho = np.einsum("ij,ij->j", X, KX) / xMx
-    if np.any(rho <= 0):
-        raise CertificateError("a Ritz vector has no positive energy: K is indefinite")
-    # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta itself is
-    # only known to a few ulps of that (dominant for low modes of stiff models).
-    Xa = np.abs(X)
+    # Column chunks: at 1e6 DOF and N_r = 100 every N x k temporary is 0.8 GB, and the
+    # residual R is the only one kept whole (for its Gram matrix with D).
     Ka = abs(interior.K - sigma * interior.M)
-    floor = (
-        16
-        * np.finfo(float).eps
-        * (
-            np.einsum("ij,ij->j", Xa, Ka @ Xa) / (rho * xMx)
-            + np.einsum("ij,ij->j", Xa, abs(interior.M) @ Xa) / xMx
+    Ma = abs(interior.M)
+    xMx, rho, floor = np.empty(k), np.empty(k), np.empty(k)
+    R = np.empty(X.shape, order="F")
+    for J in _chunks(k):
+        KX = interior.K @ X[:, J] - sigma * MX[:, J]
+        # The quadratic bound is about the Rayleigh quotient of X; theta (from the dense
+        # reduced eigen-solve) may differ from it by round-off, which is added back below.
+        xMx[J] = np.einsum("ij,ij->j", X[:, J], MX[:, J])
+        rho[J] = np.einsum("ij,ij->j", X[:, J], KX) / xMx[J]
+        if np.any(rho[J] <= 0):
+            raise CertificateError("a Ritz vector has no positive energy: K is indefinite")
+        # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta itself
+        # is only known to a few ulps of that (dominant for low modes of stiff models).
+        Xa = np.abs(X[:, J])
+        floor[J] = (
+            16
+            * np.finfo(float).eps
+            * (
+                np.einsum("ij,ij->j", Xa, Ka @ Xa) / (rho[J] * xMx[J])
+                + np.einsum("ij,ij->j", Xa, Ma @ Xa) / xMx[J]
+            )
         )
-    )
+        # the inverted-pencil residual x sqrt(th)
+        R[:, J] = MX[:, J] / np.sqrt(xMx[J]) - KX * (1.0 / rho[J] / np.sqrt(xMx[J]))
+    del Ka, Ma
     th = rho
     mu = 1.0 / th
-    R = MX / np.sqrt(xMx) - KX * (mu / np.sqrt(xMx))  # inverted-pencil residual x sqrt(th)
-    D = (V - X * mu) / np.sqrt(xMx)  # its K_sigma^-1: both small, neither a big difference
-    G = R.T @ D
+    G = np.empty((k, k))
+    for J in _chunks(k):
+        D = (V[:, J] - X[:, J] * mu[J]) / np.sqrt(xMx[J])  # K_sigma^-1 R: no big difference
+        G[:, J] = R.T @ D
+    del R
     G = 0.5 * (G + G.T) / np.sqrt(np.outer(th, th))
     eps = np.sqrt(np.clip(np.diag(G), 0.0, None))
     lo, hi = mu - eps, mu + eps
