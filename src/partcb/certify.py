@@ -122,27 +122,36 @@ class Interior:
         """True if ``K - shift M`` is positive definite (its Guyan stiffness is)."""
         return self.s.size == 0 or self._guyan() is not None
 
-    def solve(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def solve(
+        self, Y: np.ndarray, interior_block: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """``K_sigma^-1 Y`` for a full-space block ``Y`` (N x k).
+
+        Parameters
+        ----------
+        Y : ndarray, shape (N, k) or (N,)
+        interior_block : bool
+            Also return ``A_o`` (False: None, one N x k array less).
 
         Returns
         -------
         V : ndarray, shape (N, k)
             The solution.
-        A_o : ndarray, shape (len(o), k)
+        A_o : ndarray, shape (len(o), k), or None
             ``(K_oo - shift M_oo)^-1 Y_o``: for ``Y = M X`` this is the inverse-iteration
             block of the refinement.
         """
         Y = np.asarray(Y, dtype=float)
         if Y.ndim == 1:
-            V, A_o = self.solve(Y[:, None])
-            return V[:, 0], A_o[:, 0]
+            V, A_o = self.solve(Y[:, None], interior_block)
+            return V[:, 0], None if A_o is None else A_o[:, 0]
         V = np.zeros_like(Y)
-        A_o = np.empty((self.o.size, Y.shape[1]))
+        A_o = np.empty((self.o.size, Y.shape[1])) if interior_block else None
         for J in _chunks(Y.shape[1], SOLVE_CHUNK):
             # column blocks: the solver's copies of a block, not of all N_r columns
             A = self.factor.solve(np.asfortranarray(Y[self.o, J]))
-            A_o[:, J] = A
+            if A_o is not None:
+                A_o[:, J] = A
             V[self.o, J] = A
         if self.s.size:
             g = Y[self.s] + self.Psi_o.T @ Y[self.o]
@@ -228,7 +237,7 @@ def ritz_bounds(
         raise CertificateError("a Ritz value lies below the build's shift: K is indefinite")
     MX = interior.M @ X if MX is None else MX
     if V is None:
-        V, _ = interior.solve(MX)
+        V, _ = interior.solve(MX, interior_block=False)
     # Column chunks: at 1e6 DOF and N_r = 100 every N x k temporary is 0.8 GB, and the
     # residual R is the only one kept whole (for its Gram matrix with D).
     Ka = abs(interior.K - sigma * interior.M)

@@ -537,7 +537,7 @@ def _certify(
     fails (a mode is missing) every bound falls back to the nearest-eigenvalue one.
     """
     MX = interior.M @ X
-    V, _ = interior.solve(MX)
+    V, _ = interior.solve(MX, interior_block=False)
     b = ritz_bounds(omega2, X, interior, MX=MX, V=V)
     if not sturm:
         return b
