@@ -172,6 +172,13 @@ CHUNK = 32
 SOLVE_CHUNK = 64
 
 
+def _abs_entries(A: sp.spmatrix) -> sp.csr_matrix:
+    """``|A|`` entrywise; a CSR ``A`` keeps its index arrays (only the values are new)."""
+    if getattr(A, "format", None) != "csr":
+        return abs(sp.csr_matrix(A))
+    return sp.csr_matrix((np.abs(A.data), A.indices, A.indptr), shape=A.shape, copy=False)
+
+
 def _chunks(k: int, size: int | None = None) -> list[slice]:
     size = size or CHUNK
     return [slice(j, min(j + size, k)) for j in range(0, k, size)]
@@ -240,8 +247,9 @@ def ritz_bounds(
         V, _ = interior.solve(MX, interior_block=False)
     # Column chunks: at 1e6 DOF and N_r = 100 every N x k temporary is 0.8 GB, and the
     # residual R is the only one kept whole (for its Gram matrix with D).
-    Ka = abs(interior.K - sigma * interior.M)
-    Ma = abs(interior.M)
+    # |K - sigma M| <= |K| + |sigma| |M| entrywise: the floor from the right side is a
+    # little larger (safe), and |K|, |M| share K's and M's index arrays (no copies)
+    Ka, Ma = _abs_entries(interior.K), _abs_entries(interior.M)
     xMx, rho, floor = np.empty(k), np.empty(k), np.empty(k)
     R = np.empty(X.shape, order="F")
     for J in _chunks(k):
@@ -255,14 +263,17 @@ def ritz_bounds(
         # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta itself
         # is only known to a few ulps of that (dominant for low modes of stiff models).
         Xa = np.abs(X[:, J])
+        MXa = Ma @ Xa
+        KXa = Ka @ Xa + abs(sigma) * MXa
         floor[J] = (
             16
             * np.finfo(float).eps
             * (
-                np.einsum("ij,ij->j", Xa, Ka @ Xa) / (rho[J] * xMx[J])
-                + np.einsum("ij,ij->j", Xa, Ma @ Xa) / xMx[J]
+                np.einsum("ij,ij->j", Xa, KXa) / (rho[J] * xMx[J])
+                + np.einsum("ij,ij->j", Xa, MXa) / xMx[J]
             )
         )
+        del Xa, MXa, KXa
         # the inverted-pencil residual x sqrt(th)
         R[:, J] = MX[:, J] / np.sqrt(xMx[J]) - KX * (1.0 / rho[J] / np.sqrt(xMx[J]))
     del Ka, Ma
