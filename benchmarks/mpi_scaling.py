@@ -132,11 +132,18 @@ def child(args) -> int:
     return 0
 
 
-def run(cmd: list[str], env: dict, cwd: Path) -> None:
+def run(cmd: list[str], env: dict, cwd: Path, out: Path, what: dict) -> dict:
+    """One child run; its record, or ``what`` with ``failed`` (an OOM kill is a result)."""
     # cwd: PARDISO writes its out-of-core files (mkl_pardiso_*.bin) to the working folder
+    t0 = time.perf_counter()
     r = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True)
     if r.returncode:
-        raise RuntimeError(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr[-3000:]}")
+        tail = r.stderr.strip().splitlines()[-1:] or [""]
+        why = "killed (SIGKILL: out of memory?)" if r.returncode in (-9, 137) else tail[0]
+        print(f"{' '.join(cmd)} failed ({r.returncode}):\n{r.stderr[-3000:]}", file=sys.stderr)
+        return what | {"failed": why, "returncode": r.returncode,
+                       "wall_s": time.perf_counter() - t0}  # fmt: skip
+    return json.loads(out.read_text())
 
 
 def bench(n_dof: float, ranks: list[int], tmp: Path, args) -> list[dict]:
@@ -146,25 +153,26 @@ def bench(n_dof: float, ranks: list[int], tmp: Path, args) -> list[dict]:
           "--tol", str(args.tol), "--target", str(args.target)]  # fmt: skip
     if args.ooc is not None:
         me += ["--ooc", str(args.ooc)]
+    mumps_me = me + (["--ooc", "1"] if args.mumps_ooc and args.ooc is None else [])
     out = []
-    if not args.no_pardiso:
-        ref = tmp / "pardiso.json"
-        run([*me, "--solver", "pardiso", "--out", str(ref)], env, tmp)
-        out.append(json.loads(ref.read_text()) | {"load": os.getloadavg()[0]})
-    if args.mumps_ooc and args.ooc is None:
-        me += ["--ooc", "1"]  # MUMPS takes no in-core size: any value means out of core
-    for p in ranks:
+    for p in ranks:  # MUMPS first: a single-process build too big for the machine is last
         f = tmp / f"mumps{p}.json"
         threads = str(max(1, (os.cpu_count() or 1) // p))
         cmd = [shutil.which("mpirun") or "mpirun", "--oversubscribe", "-n", str(p),
                "-x", f"OPENBLAS_NUM_THREADS={threads}", "-x", "PYTHONPATH",
-               *me, "--solver", "mumps", "--out", str(f)]  # fmt: skip
-        run(cmd, env, tmp)
-        rec = json.loads(f.read_text()) | {"load": os.getloadavg()[0], "blas_threads": threads}
-        if out and out[0]["solver"] == "pardiso":
-            w0, w = np.asarray(out[0]["omega2"]), np.asarray(rec["omega2"])
-            rec["omega2_rel_diff_vs_pardiso"] = float(np.max(np.abs(w - w0) / np.abs(w0)))
-        out.append(rec)
+               *mumps_me, "--solver", "mumps", "--out", str(f)]  # fmt: skip
+        rec = run(cmd, env, tmp, f, {"solver": "mumps", "ranks": p, "n_dof": n_dof})
+        out.append(rec | {"load": os.getloadavg()[0], "blas_threads": threads})
+    if not args.no_pardiso:
+        ref = tmp / "pardiso.json"
+        cmd = [*me, "--solver", "pardiso", "--out", str(ref)]
+        rec = run(cmd, env, tmp, ref, {"solver": "pardiso", "ranks": 1, "n_dof": n_dof})
+        out.insert(0, rec | {"load": os.getloadavg()[0]})
+        if "omega2" in rec:
+            for r in out[1:]:
+                if "omega2" in r:
+                    w0, w = np.asarray(rec["omega2"]), np.asarray(r["omega2"])
+                    r["omega2_rel_diff_vs_pardiso"] = float(np.max(np.abs(w - w0) / np.abs(w0)))
     return out
 
 
@@ -174,6 +182,10 @@ def table(records: list[dict]) -> str:
             "lowest-20 rel. diff vs PARDISO | refine steps | bound20 | load |")  # fmt: skip
     rows = [head, "|" + "---|" * 15]
     for r in records:
+        if "failed" in r:
+            rows.append(f"| {r['n_dof']:,.0f} | {r['solver']} | {r['ranks']} | failed: "
+                        f"{r['failed']} after {r['wall_s']:.0f} s |")  # fmt: skip
+            continue
         fac = "/".join("-" if v is None else f"{v:.0f}" for v in r["factor_mb"])
         d = r.get("omega2_rel_diff_vs_pardiso")
         ooc = r.get("ooc_mb") is not None

@@ -47,6 +47,8 @@ __all__ = [
     "Interior",
     "CertificateError",
     "ritz_bounds",
+    "ritz_residuals",
+    "RitzResiduals",
     "SturmResult",
     "sturm_check",
     "sturm_rom",
@@ -196,6 +198,98 @@ def _clusters(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
     return groups
 
 
+@dataclass(frozen=True)
+class RitzResiduals:
+    """What the bounds need of Ritz pairs (`ritz_residuals`).
+
+    Rayleigh quotients, round-off floors and the Gram matrix of the inverted-pencil
+    residuals in the ``K^-1`` norm.
+    """
+
+    theta: np.ndarray
+    sigma: float
+    rho: np.ndarray
+    floor: np.ndarray
+    G: np.ndarray
+
+
+def ritz_residuals(
+    theta: np.ndarray,
+    X: np.ndarray,
+    interior: Interior,
+    MX: np.ndarray | None = None,
+    V: np.ndarray | None = None,
+    Phi: np.ndarray | None = None,
+) -> RitzResiduals:
+    """The expensive part of `ritz_bounds` (one solve per Ritz vector), to reuse.
+
+    Parameters are those of `ritz_bounds`.
+
+    Returns
+    -------
+    RitzResiduals
+    """
+    theta = np.asarray(theta, dtype=float)
+    k = theta.size
+    sigma = interior.shift
+    if np.any(theta - sigma <= 0):
+        raise CertificateError("a Ritz value lies below the build's shift: K is indefinite")
+
+    def cols(J, solve=False):
+        # the Ritz vectors of chunk J, M times them, and (solve) K_sigma^-1 M X
+        XJ = X[:, J] if Phi is None else X @ Phi[:, J]
+        MXJ = interior.M @ XJ if MX is None else MX[:, J]
+        if not solve:
+            return XJ, MXJ, None
+        VJ = interior.solve(MXJ, interior_block=False)[0] if V is None else V[:, J]
+        return XJ, MXJ, VJ
+
+    # Column chunks: at 1e6 DOF and N_r = 100 every N x k array is 0.8 GB; the residual R
+    # is the only one held whole (for its Gram matrix with D), the solves are made chunk
+    # by chunk in the second pass.
+    # |K - sigma M| <= |K| + |sigma| |M| entrywise: the floor from the right side is a
+    # little larger (safe), and |K|, |M| share K's and M's index arrays (no copies)
+    Ka, Ma = _abs_entries(interior.K), _abs_entries(interior.M)
+    xMx, rho, floor = np.empty(k), np.empty(k), np.empty(k)
+    R = np.empty((interior.n, k), order="F")
+    for J in _chunks(k):
+        XJ, MXJ, _ = cols(J)
+        KX = interior.K @ XJ - sigma * MXJ
+        # The quadratic bound is about the Rayleigh quotient of X; theta (from the dense
+        # reduced eigen-solve) may differ from it by round-off, which is added back below.
+        xMx[J] = np.einsum("ij,ij->j", XJ, MXJ)
+        rho[J] = np.einsum("ij,ij->j", XJ, KX) / xMx[J]
+        if np.any(rho[J] <= 0):
+            raise CertificateError("a Ritz vector has no positive energy: K is indefinite")
+        # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta itself
+        # is only known to a few ulps of that (dominant for low modes of stiff models).
+        Xa = np.abs(XJ)
+        MXa = Ma @ Xa
+        KXa = Ka @ Xa + abs(sigma) * MXa
+        floor[J] = (
+            16
+            * np.finfo(float).eps
+            * (
+                np.einsum("ij,ij->j", Xa, KXa) / (rho[J] * xMx[J])
+                + np.einsum("ij,ij->j", Xa, MXa) / xMx[J]
+            )
+        )
+        del Xa, MXa, KXa
+        # the inverted-pencil residual x sqrt(th)
+        R[:, J] = MXJ / np.sqrt(xMx[J]) - KX * (1.0 / rho[J] / np.sqrt(xMx[J]))
+        del KX
+    del Ka, Ma
+    mu = 1.0 / rho
+    G = np.empty((k, k))
+    for J in _chunks(k):
+        XJ, _, VJ = cols(J, solve=True)
+        D = (VJ - XJ * mu[J]) / np.sqrt(xMx[J])  # K_sigma^-1 R: no big difference
+        G[:, J] = R.T @ D
+    del R
+    G = 0.5 * (G + G.T) / np.sqrt(np.outer(rho, rho))
+    return RitzResiduals(theta, sigma, rho, floor, G)
+
+
 def ritz_bounds(
     theta: np.ndarray,
     X: np.ndarray,
@@ -204,6 +298,8 @@ def ritz_bounds(
     MX: np.ndarray | None = None,
     V: np.ndarray | None = None,
     proved: tuple[int, float] | None = None,
+    Phi: np.ndarray | None = None,
+    residuals: RitzResiduals | None = None,
 ) -> dict:
     """Certified bounds of the Ritz values ``theta`` with M-orthonormal Ritz vectors ``X``.
 
@@ -217,6 +313,12 @@ def ritz_bounds(
         The ``K^-1`` operator of the build.
     MX, V : ndarray, optional
         ``M X`` and ``K_sigma^-1 M X`` if already computed.
+    Phi : ndarray, shape (n, k), optional
+        Then ``X`` is a basis (N x n) and the Ritz vectors are ``X @ Phi``: they are formed
+        a chunk of columns at a time and never held whole (a large model's certificate).
+    residuals : RitzResiduals, optional
+        `ritz_residuals` of these pairs, already computed (bounds again with ``proved``
+        need no new solves).
     proved : (n, sigma), optional
         A passed Sturm count: exactly n exact eigenvalues lie below ``sigma``, so the
         intervals of the lowest n Ritz values hold ``lambda_1 .. lambda_n`` and
@@ -234,57 +336,14 @@ def ritz_bounds(
         of ``lambda_j``), ``eps`` (``||s_j||_{K^-1}``), ``rigid`` (bool mask).
     """
     theta = np.asarray(theta, dtype=float)
-    k = theta.size
-    if k == 0:
+    if theta.size == 0:
         z = np.zeros(0)
         return {"error_bound": z, "linear_bound": z, "lower": z, "eps": z, "rigid": z > 0}
-    sigma = interior.shift
-    th = theta - sigma  # eigenvalues of the SPD pencil (K - sigma M, M)
-    if np.any(th <= 0):
-        raise CertificateError("a Ritz value lies below the build's shift: K is indefinite")
-    MX = interior.M @ X if MX is None else MX
-    if V is None:
-        V, _ = interior.solve(MX, interior_block=False)
-    # Column chunks: at 1e6 DOF and N_r = 100 every N x k temporary is 0.8 GB, and the
-    # residual R is the only one kept whole (for its Gram matrix with D).
-    # |K - sigma M| <= |K| + |sigma| |M| entrywise: the floor from the right side is a
-    # little larger (safe), and |K|, |M| share K's and M's index arrays (no copies)
-    Ka, Ma = _abs_entries(interior.K), _abs_entries(interior.M)
-    xMx, rho, floor = np.empty(k), np.empty(k), np.empty(k)
-    R = np.empty(X.shape, order="F")
-    for J in _chunks(k):
-        KX = interior.K @ X[:, J] - sigma * MX[:, J]
-        # The quadratic bound is about the Rayleigh quotient of X; theta (from the dense
-        # reduced eigen-solve) may differ from it by round-off, which is added back below.
-        xMx[J] = np.einsum("ij,ij->j", X[:, J], MX[:, J])
-        rho[J] = np.einsum("ij,ij->j", X[:, J], KX) / xMx[J]
-        if np.any(rho[J] <= 0):
-            raise CertificateError("a Ritz vector has no positive energy: K is indefinite")
-        # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta itself
-        # is only known to a few ulps of that (dominant for low modes of stiff models).
-        Xa = np.abs(X[:, J])
-        MXa = Ma @ Xa
-        KXa = Ka @ Xa + abs(sigma) * MXa
-        floor[J] = (
-            16
-            * np.finfo(float).eps
-            * (
-                np.einsum("ij,ij->j", Xa, KXa) / (rho[J] * xMx[J])
-                + np.einsum("ij,ij->j", Xa, MXa) / xMx[J]
-            )
-        )
-        del Xa, MXa, KXa
-        # the inverted-pencil residual x sqrt(th)
-        R[:, J] = MX[:, J] / np.sqrt(xMx[J]) - KX * (1.0 / rho[J] / np.sqrt(xMx[J]))
-    del Ka, Ma
-    th = rho
+    r = residuals or ritz_residuals(theta, X, interior, MX, V, Phi)
+    theta, sigma, G, floor = r.theta, r.sigma, r.G, r.floor
+    k = theta.size
+    th = r.rho
     mu = 1.0 / th
-    G = np.empty((k, k))
-    for J in _chunks(k):
-        D = (V[:, J] - X[:, J] * mu[J]) / np.sqrt(xMx[J])  # K_sigma^-1 R: no big difference
-        G[:, J] = R.T @ D
-    del R
-    G = 0.5 * (G + G.T) / np.sqrt(np.outer(th, th))
     eps = np.sqrt(np.clip(np.diag(G), 0.0, None))
     lo, hi = mu - eps, mu + eps
     e = np.empty(k)

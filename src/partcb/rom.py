@@ -112,14 +112,15 @@ class Basis:
     info : dict
         Settings, sizes and timings (JSON-serialisable).
     certifier : callable, optional
-        ``certifier(omega2, X)`` -> dict of certified bounds of the Ritz pairs
+        ``certifier(omega2, T, Phi)`` -> dict of certified bounds of the Ritz pairs
+        ``(omega2, T Phi)``
         (`partcb.certify.ritz_bounds`), called by `project` on the reduced eigenpairs.
     """
 
     T: np.ndarray
     retained: np.ndarray
     info: dict = field(default_factory=dict)
-    certifier: Callable[[np.ndarray, np.ndarray], dict] | None = field(
+    certifier: Callable[[np.ndarray, np.ndarray, np.ndarray], dict] | None = field(
         default=None, repr=False, compare=False
     )
 
@@ -360,7 +361,7 @@ def project(
     times.update(project=t1 - t0, reduced_eig=t2 - t1)
     error_bound = None
     if basis.certifier is not None:
-        b = basis.certifier(w, T @ Phi)
+        b = basis.certifier(w, T, Phi)  # the Ritz vectors T Phi, formed in chunks
         error_bound = b["error_bound"]
         info["certificate"] = {
             "error_bound": b["error_bound"].tolist(),

@@ -40,7 +40,7 @@ from typing import Literal
 import numpy as np
 import scipy.sparse as sp
 
-from ..certify import Interior, ritz_bounds, sturm_check, sturm_shift
+from ..certify import Interior, ritz_bounds, ritz_residuals, sturm_check, sturm_shift
 from ..errors import FreeFreeError, IndefiniteError, ModelError, SingularMatrixError
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
@@ -521,7 +521,8 @@ def partitioned_basis(
 
 def _certify(
     omega2: np.ndarray,
-    X: np.ndarray,
+    T: np.ndarray,
+    Phi: np.ndarray,
     *,
     interior: Interior,
     sturm: bool,
@@ -532,13 +533,13 @@ def _certify(
 ) -> dict:
     """`partcb.certify.ritz_bounds` of the reduced eigenpairs `project` computes.
 
-    With ``sturm`` a Sturm count at a shift just above the target modes proves
-    their index, and their quadratic bounds are recomputed with the proven gap; if it
-    fails (a mode is missing) every bound falls back to the nearest-eigenvalue one.
+    The Ritz vectors ``T Phi`` are formed a chunk at a time. With ``sturm`` a Sturm count
+    at a shift just above the target modes proves their index, and their quadratic bounds
+    are recomputed with the proven gap (from the same residuals); if it fails (a mode is
+    missing) every bound falls back to the nearest-eigenvalue one.
     """
-    MX = interior.M @ X
-    V, _ = interior.solve(MX, interior_block=False)
-    b = ritz_bounds(omega2, X, interior, MX=MX, V=V)
+    r = ritz_residuals(omega2, T, interior, Phi=Phi)
+    b = ritz_bounds(omega2, T, interior, residuals=r)
     if not sturm:
         return b
     # the modes the tolerance is about: the refinement's targets, or the same rule
@@ -547,7 +548,7 @@ def _certify(
     sigma = sturm_shift(omega2, b["lower"], n)
     res = sturm_check(interior.K, interior.M, omega2, sigma, solver=solver)
     if res.passed:
-        b = ritz_bounds(omega2, X, interior, MX=MX, V=V, proved=(n, sigma))
+        b = ritz_bounds(omega2, T, interior, residuals=r, proved=(n, sigma))
     else:
         b["error_bound"] = b["linear_bound"]
     b["sturm"] = res.to_dict()
