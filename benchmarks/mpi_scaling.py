@@ -62,7 +62,12 @@ def _peak_mb() -> float:
 
 
 def build(
-    n_dof: float, solver: str, ooc_mb: float | None = None, tol: float = 0.0, n_target: int = 20
+    n_dof: float,
+    solver: str,
+    ooc_mb: float | None = None,
+    tol: float = 0.0,
+    n_target: int = 20,
+    n_modes: int = N_MODES_TOTAL,
 ) -> dict:
     """One ROM build in this process (rank 0 under mpirun); ``ooc_mb``: out of core."""
     import scipy.sparse as sp
@@ -78,7 +83,7 @@ def build(
     with out_of_core(ooc_mb):
         rom = reduce(model, partition=part, solver=solver, keep_T=False, tol=tol,
                      n_target=n_target if tol else None,
-                     n_modes=spread_modes(N_MODES_TOTAL, part.n_subdomains))  # fmt: skip
+                     n_modes=spread_modes(n_modes, part.n_subdomains))  # fmt: skip
     t_build = time.perf_counter() - t0
     info = rom.info
     fs = info.get("factor_stats_K_oo") or {}
@@ -87,6 +92,7 @@ def build(
         "n_dof": model.n_dof,
         "shape": shape,
         "n_subdomains": part.n_subdomains,
+        "n_r": rom.n_r,
         "t_build": t_build,
         "t_factor_K_oo": info["times_s"]["factor_K_oo"],
         "t_solve_T": info["times_s"]["solve_T"],
@@ -123,11 +129,13 @@ def child(args) -> int:
     if args.solver == "mumps":
         from partcb import mpi
 
-        rec = mpi.run_distributed(build, args.ndof, "mumps", args.ooc, args.tol, args.target)
+        rec = mpi.run_distributed(
+            build, args.ndof, "mumps", args.ooc, args.tol, args.target, args.modes
+        )
         if rec is None:  # a worker rank
             return 0
     else:
-        rec = build(args.ndof, args.solver, args.ooc, args.tol, args.target)
+        rec = build(args.ndof, args.solver, args.ooc, args.tol, args.target, args.modes)
     Path(args.out).write_text(json.dumps(rec))
     return 0
 
@@ -150,7 +158,8 @@ def bench(n_dof: float, ranks: list[int], tmp: Path, args) -> list[dict]:
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
     env.setdefault("MUMPS_OOC_TMPDIR", str(tmp))
     me = [sys.executable, str(Path(__file__).resolve()), "--child", "--ndof", str(n_dof),
-          "--tol", str(args.tol), "--target", str(args.target)]  # fmt: skip
+          "--tol", str(args.tol), "--target", str(args.target),
+          "--modes", str(args.modes)]  # fmt: skip
     if args.ooc is not None:
         me += ["--ooc", str(args.ooc)]
     mumps_me = me + (["--ooc", "1"] if args.mumps_ooc and args.ooc is None else [])
@@ -213,6 +222,7 @@ def main(argv=None) -> int:
     p.add_argument("--no-pardiso", action="store_true", help="skip the single-process build")
     p.add_argument("--tol", type=float, default=0.0, help="refine to this tolerance (0: none)")
     p.add_argument("--target", type=int, default=20, help="modes --tol applies to")
+    p.add_argument("--modes", type=int, default=N_MODES_TOTAL, help="fixed-interface modes in all")
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--ndof", type=float, help=argparse.SUPPRESS)
     p.add_argument("--solver", help=argparse.SUPPRESS)
