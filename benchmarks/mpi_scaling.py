@@ -116,6 +116,8 @@ def build(
             peak_mb=[u["peak_rss_mb"] for u in use],
             cpu_s=[u["cpu_s"] for u in use],
             factor_mb=fs.get("factor_mb_per_rank"),
+            est_incore_mb=fs.get("est_incore_mb_per_rank"),
+            est_ooc_mb=fs.get("est_ooc_mb_per_rank"),
             t_analysis=fs.get("t_analysis"),
             t_mumps_factor=fs.get("t_factor"),
         )
@@ -187,9 +189,10 @@ def bench(n_dof: float, ranks: list[int], tmp: Path, args) -> list[dict]:
 
 def table(records: list[dict]) -> str:
     head = ("| N | solver | ranks | ordering | out of core | build s | K_oo factor s | solve T s | "
-            "peak RSS MB per rank | K_oo factor MB per rank | on disk MB | "
+            "peak RSS MB per rank | K_oo factor MB per rank | MUMPS in-core estimate MB per rank | "
+            "on disk MB | "
             "lowest-20 rel. diff vs PARDISO | refine steps | bound20 | load |")  # fmt: skip
-    rows = [head, "|" + "---|" * 15]
+    rows = [head, "|" + "---|" * 16]
     for r in records:
         if "failed" in r:
             rows.append(f"| {r['n_dof']:,.0f} | {r['solver']} | {r['ranks']} | failed: "
@@ -205,6 +208,7 @@ def table(records: list[dict]) -> str:
             f"{'yes' if ooc else 'no'} | {r['t_build']:.1f} | "
             f"{r['t_factor_K_oo']:.1f} | {r['t_solve_T']:.1f} | "
             f"{'/'.join(f'{v:.0f}' for v in r['peak_mb'])} | {fac} | "
+            f"{'/'.join(f'{v:.0f}' for v in r.get('est_incore_mb') or []) or '-'} | "
             f"{(r.get('ooc_disk_mb') or 0) if ooc else 0:.0f} | "
             f"{'-' if d is None else f'{d:.1e}'} | {ref.get('steps', '-')} | "
             f"{'-' if b is None else f'{b:.1e}'} | {r['load']:.1f} |"

@@ -223,6 +223,9 @@ def _report(ctx) -> dict:
         "factor_mb": 8e-6 * _mega(i(9)),  # INFO(9): reals stored for the factor
         "mumps_mb": i(22),  # INFO(22): MB effectively used by the factorization
         "solve_mb": i(26),  # INFO(26): MB used by the solve
+        # the analysis's estimates of the factorization's memory here, in core and out
+        "est_incore_mb": i(15),  # INFO(15)
+        "est_ooc_mb": i(17),  # INFO(17)
         "ooc_disk_mb": float(ctx.get_rinfo(6)),  # RINFO(6): MB written out-of-core
         "flops": float(ctx.get_rinfo(3)),  # RINFO(3): elimination flops here
         "peak_rss_mb": _peak_rss_mb(),
@@ -466,7 +469,16 @@ class MumpsFactor:
         o = dict(fid=fid, sym=1 if definite else 2, mem_relax=int(mem_relax), ordering=ordering,
                  ooc=bool(out_of_core), ooc_tmpdir=os.path.abspath(tmpdir))  # fmt: skip
         self.ctx = None
-        self.t_ordering = 0.0
+        self.t_ordering, perm = 0.0, None
+        if ordering == "metis":
+            # before the workers are called in: meanwhile they poll idle, instead of spinning
+            # in the analysis step's collective (30 s at 1e6 DOF)
+            t = time.perf_counter()
+            try:
+                perm = _metis_order(sp.coo_matrix((a, (irn - 1, jcn - 1)), shape=(n, n)))
+            except Exception as exc:  # noqa: BLE001  (one line, not a traceback)
+                raise MumpsError(f"the METIS ordering of {name} failed: {exc}") from exc
+            self.t_ordering = time.perf_counter() - t
         _send(comm, (_FACTOR, o))
         box: dict = {}
         _, err = _step(comm, lambda: None, lambda: box.update(ctx=_new_context(comm, o)), dict)
@@ -482,12 +494,9 @@ class MumpsFactor:
         def set_matrix() -> None:
             ctx.set_shape(n)
             ctx.set_centralized_assembled(irn, jcn, a)
-            if ordering == "metis":
-                t = time.perf_counter()
-                perm = _metis_order(sp.coo_matrix((a, (irn - 1, jcn - 1)), shape=(n, n)))
+            if perm is not None:
                 ctx.id.perm_in = ctx.cast_array(perm)
                 ctx._refs["perm_in"] = perm
-                self.t_ordering = time.perf_counter() - t
 
         t0 = time.perf_counter()
         _, err = _step(comm, set_matrix, lambda: ctx.run(job=1), lambda: _report(ctx))

@@ -415,6 +415,8 @@ def _build_mumps(
         stats.update(
             ranks=len(f.ranks),
             factor_mb_per_rank=[r["factor_mb"] for r in f.ranks],
+            est_incore_mb_per_rank=[r.get("est_incore_mb") for r in f.ranks],
+            est_ooc_mb_per_rank=[r.get("est_ooc_mb") for r in f.ranks],
             peak_rss_mb_per_rank=[r["peak_rss_mb"] for r in f.ranks],
             t_ordering=f.t_ordering,
             t_analysis=f.t_analysis,
