@@ -235,8 +235,9 @@ def _reduce(p: argparse.ArgumentParser):
         from ..methods import reduce
         from ..methods.budget import format_budget
         from ..model import retained_dofs
+        from ..mpi import launcher_size
         from ..partition import format_partition_report, partition_report
-        from ..solvers import out_of_core
+        from ..solvers import DISTRIBUTED_NAMES, available_solvers, out_of_core
 
         times: dict[str, float] = {}
         tic = time.perf_counter()
@@ -277,6 +278,13 @@ def _reduce(p: argparse.ArgumentParser):
             }
         else:
             budget_kw = {"n_modes": parse_modes(args.modes)}
+        solver = available_solvers()[0] if args.solver == "auto" else args.solver
+        ranks = f" on {launcher_size()} MPI rank(s)" if solver in DISTRIBUTED_NAMES else ""
+        say(
+            args,
+            f"factorizing K_oo: {model.n_dof - retained.size} DOF, {solver}{ranks}"
+            + (", out of core" if args.out_of_core is not None else ""),
+        )
         with executor(args) as ex, out_of_core(args.out_of_core):
             t0 = time.perf_counter()
             rom = reduce(
