@@ -281,7 +281,8 @@ def ritz_residuals(
     del Ka, Ma
     mu = 1.0 / rho
     G = np.empty((k, k))
-    for J in _chunks(k):
+    # solve-sized chunks here: an out-of-core factor is read from disk once per solve
+    for J in _chunks(k, SOLVE_CHUNK):
         XJ, _, VJ = cols(J, solve=True)
         D = (VJ - XJ * mu[J]) / np.sqrt(xMx[J])  # K_sigma^-1 R: no big difference
         G[:, J] = R.T @ D
