@@ -67,8 +67,9 @@ POLL_S = float(os.environ.get("PARTCB_MUMPS_POLL_S", "0.005"))
 #: The fill-reducing ordering (``PARTCB_MUMPS_ORDERING``). ``"metis"`` (default): METIS
 #: nested dissection computed by pymetis on rank 0 and handed to MUMPS as its ordering
 #: (``ICNTL(7)=1``, ``PERM_IN``), because Debian's MUMPS is built without METIS and Scotch.
-#: On the 1e5 lattice the factor is 749 MB with it, 936 MB with PORD, 652 MB with PARDISO's
-#: own METIS; MUMPS's automatic choice (7) took AMF at 1e4, 2.5x PORD's factor. A number
+#: On the 1e5 lattice (benchmarks/mpi_scaling.py) K_oo's factor is 695 MB with it, 1052 MB
+#: with PORD, 651 MB in PARDISO; MUMPS's automatic choice (7) took AMF at 1e4, 2.5x PORD's
+#: factor. A number
 #: is passed as ``ICNTL(7)`` itself: 4 (PORD), or 5/3 for a MUMPS built with METIS/Scotch.
 ORDERING = os.environ.get("PARTCB_MUMPS_ORDERING", "metis").strip().lower()
 
