@@ -78,6 +78,20 @@ def test_metis_ordering_is_a_permutation_and_beats_pord(monkeypatch):
     assert _rel(F.solve(B), X0) < 1e-12 and _rel(G.solve(B), X0) < 1e-12
 
 
+def test_memory_check_refuses_a_factorization_that_cannot_fit(lattice, monkeypatch):
+    from partcb.mpi import MumpsError
+
+    monkeypatch.setenv("PARTCB_MEM_AVAILABLE_MB", "0.5")  # a node with 0.5 MB to give
+    with pytest.raises(MumpsError, match=r"in core needs about .* available: use --out-of-core"):
+        solvers.factorize(lattice.K, "mumps", "K")
+    with solvers.out_of_core(1), pytest.raises(MumpsError, match="out of core .* more nodes"):
+        solvers.factorize(lattice.K, "mumps", "K")
+    monkeypatch.setenv("PARTCB_MEM_AVAILABLE_MB", "1e6")
+    B = np.ones(lattice.K.shape[0])  # the refusals freed their MUMPS instances cleanly
+    x = solvers.factorize(lattice.K, "mumps", "K").solve(B)
+    assert _rel(x, solvers.factorize(lattice.K, REF, "K").solve(B)) < 1e-12
+
+
 def test_reduced_model_matches_reference(lattice):
     part = metis_partition(lattice, 4)
     kw = dict(partition=part, n_modes=40, retained=np.array(RETAIN))
@@ -209,6 +223,16 @@ def test_mpirun_fault_on_a_worker_is_one_line_exit_2(files, phase):
     assert r.returncode == 2
     lines = _partcb_lines(r.stderr)
     assert len(lines) == 1 and "rank 1: MemoryError: injected fault" in lines[0], r.stderr
+
+
+@needs_mpirun
+def test_mpirun_memory_refusal_is_one_line_exit_2(files):
+    r = _mpirun(["reduce", "-K", "K.mtx", "-M", "M.mtx", *ARGS, "--solver", "mumps",
+                 "--out", "x.npz", "-q"], files, {"PARTCB_MEM_AVAILABLE_MB": "0.5"})  # fmt: skip
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    lines = _partcb_lines(r.stderr)
+    assert len(lines) == 1 and "(2 rank(s)) and 0 MB are available" in lines[0], r.stderr
+    assert not (files / "x.npz").exists()
 
 
 def test_plain_run_does_not_start_mpi(files):

@@ -31,6 +31,7 @@ import atexit
 import importlib.util
 import os
 import resource
+import socket
 import tempfile
 import time
 from collections.abc import Callable
@@ -54,6 +55,7 @@ __all__ = [
     "rank_usage",
     "POLL_S",
     "ORDERING",
+    "mem_available_mb",
 ]
 
 # commands rank 0 sends to the workers
@@ -231,7 +233,60 @@ def _report(ctx) -> dict:
         "flops": float(ctx.get_rinfo(3)),  # RINFO(3): elimination flops here
         "peak_rss_mb": _peak_rss_mb(),
         "cpu_s": sum(resource.getrusage(resource.RUSAGE_SELF)[:2]),
+        "host": socket.gethostname(),
+        "mem_available_mb": mem_available_mb(),
     }
+
+
+def mem_available_mb() -> float | None:
+    """Memory this node can still give, in MB (``MemAvailable``); None if unknown.
+
+    ``PARTCB_MEM_AVAILABLE_MB`` overrides it (a batch job's limit that the node's figure
+    does not show, or a test).
+    """
+    env = os.environ.get("PARTCB_MEM_AVAILABLE_MB")
+    if env:
+        return float(env)
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
+def _check_memory(reps: list[dict], out_of_core: bool, mem_relax: int) -> None:
+    """Refuse a factorization that MUMPS's analysis says will not fit in memory.
+
+    Without this the OOM killer ends the job minutes later with no word of why. The
+    estimates include the ``ICNTL(14)`` relaxation, which is mostly never touched: it is
+    taken off, so only a factorization that needs more than the node has is refused.
+    """
+    key = "est_ooc_mb" if out_of_core else "est_incore_mb"
+    nodes: dict[str, list] = {}
+    for r in reps:
+        est, avail = r.get(key), r.get("mem_available_mb")
+        if est is None or avail is None or est <= 0:
+            continue
+        node = nodes.setdefault(r.get("host", "?"), [0.0, 0, avail])
+        node[0] += est / (1.0 + mem_relax / 100.0)
+        node[1] += 1
+        node[2] = min(node[2], avail)
+    for host, (need, count, avail) in nodes.items():
+        if need > avail:
+            what = "out of core" if out_of_core else "in core"
+            hint = (
+                "more nodes"
+                if out_of_core
+                else "--out-of-core (MUMPS then needs about "
+                f"{max(r.get('est_ooc_mb') or 0 for r in reps):,.0f} MB per rank) or more nodes"
+            )
+            raise MemoryError(
+                f"MUMPS's analysis says the factorization {what} needs about {need:,.0f} MB "
+                f"on {host} ({count} rank(s)) and {avail:,.0f} MB are available: use {hint}"
+            )
 
 
 def _metis_order(U: sp.coo_matrix) -> np.ndarray:
@@ -500,12 +555,13 @@ class MumpsFactor:
                 ctx._refs["perm_in"] = perm
 
         t0 = time.perf_counter()
-        _, err = _step(comm, set_matrix, lambda: ctx.run(job=1), lambda: _report(ctx))
+        reps, err = _step(comm, set_matrix, lambda: ctx.run(job=1), lambda: _report(ctx))
         self.t_analysis = time.perf_counter() - t0
         if err:
             self._fail("analysis", err)
         t0 = time.perf_counter()
-        reps, err = _step(comm, lambda: None, lambda: ctx.run(job=2), lambda: _report(ctx))
+        reps, err = _step(comm, lambda r=reps: _check_memory(r, o["ooc"], o["mem_relax"]),
+                          lambda: ctx.run(job=2), lambda: _report(ctx))  # fmt: skip
         self.t_factor = time.perf_counter() - t0
         if err:
             self._fail("factorization", err)
