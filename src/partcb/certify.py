@@ -106,14 +106,23 @@ class Interior:
         """Order N of the full model."""
         return self.K.shape[0]
 
+    def guyan_stiffness(self) -> np.ndarray:
+        """The Schur complement of ``K_sigma`` on the retained DOF (dense, symmetrised).
+
+        Returns
+        -------
+        ndarray, shape (len(s), len(s))
+        """
+        s, o = self.s, self.o
+        K_s = self.K[s] - self.shift * self.M[s]
+        S = K_s[:, s].toarray() + K_s[:, o] @ self.Psi_o
+        return 0.5 * (S + S.T)
+
     def _guyan(self):
-        # the Schur complement of K_sigma on the retained DOF, a small dense SPD matrix
-        # (None if it is not positive definite: K_sigma is singular)
+        # the Guyan stiffness's Cholesky factor (None if it is not positive definite:
+        # K_sigma is singular)
         if "_S" not in self.__dict__:
-            s, o = self.s, self.o
-            K_s = self.K[s] - self.shift * self.M[s]
-            S = K_s[:, s].toarray() + K_s[:, o] @ self.Psi_o
-            S = 0.5 * (S + S.T)
+            S = self.guyan_stiffness()
             ev = sla.eigvalsh(S) if S.size else np.ones(1)
             ok = ev[0] > 1e-10 * max(float(ev[-1]), 1e-300)
             object.__setattr__(self, "_S", sla.cho_factor(S) if ok else None)

@@ -454,9 +454,7 @@ def partitioned_basis(
             # K_oo is positive definite, so K is semi-definite iff its Schur complement
             # on the retained DOF (the Guyan stiffness) is (Haynsworth): refuse an
             # indefinite K here rather than as a failed certificate
-            Ps = T[np.ix_(o, psi_cols)]
-            S = model.K[s_dofs][:, s_dofs].toarray() + model.K[s_dofs][:, o] @ Ps
-            ev = np.linalg.eigvalsh(0.5 * (S + S.T))
+            ev = np.linalg.eigvalsh(interior.guyan_stiffness())
             # round-off of the Schur complement is relative to K_ss, not to S
             scale = float(np.abs(model.K.diagonal()[s_dofs]).max())
             what = "the Guyan stiffness of K on the retained DOF"
