@@ -72,8 +72,8 @@ def build(
     """One ROM build in this process (rank 0 under mpirun); ``ooc_mb``: out of core."""
     import scipy.sparse as sp
 
+    from partcb.linalg import factorize, out_of_core
     from partcb.methods import reduce
-    from partcb.solvers import factorize, out_of_core
 
     factorize(sp.identity(8, format="csr"), solver=solver).solve(np.ones(8))  # load libs
     model, shape = build_case(n_dof)

@@ -96,7 +96,7 @@ def make_partition(model, n_sub: int):
 
 def _warm(solver: str) -> None:
     """Load the back end's libraries (MKL for PARDISO) so that no timing includes it."""
-    from partcb.solvers import factorize
+    from partcb.linalg import factorize
 
     factorize(sp.identity(8, format="csr"), solver=solver).solve(np.ones(8))
 
@@ -164,8 +164,8 @@ def stage_rom(n_dof, n_sub, solver, jobs, tol=None, n_target=None):
 def stage_floor(n_dof, solver, n_r, with_eigsh):
     import scipy.sparse.linalg as spla
 
+    from partcb.linalg import factorize
     from partcb.model import retained_dofs
-    from partcb.solvers import factorize
 
     model, _ = build_case(n_dof)
     o = np.setdiff1d(np.arange(model.n_dof), retained_dofs(model))

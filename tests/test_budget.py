@@ -5,7 +5,8 @@ import pytest
 import scipy.linalg as sla
 
 import partcb
-from partcb import ModelError, solvers
+from partcb import ModelError
+from partcb.linalg import eigen
 from partcb.methods import partitioned as red
 from partcb.methods.budget import (
     DEFAULT_FMAX_FACTOR,
@@ -48,7 +49,7 @@ def _cut_between(ref, j):
 def test_band_picks_exactly_the_modes_below_the_cut(setup, sparse, monkeypatch):
     model, part, retained, ref = setup
     if sparse:  # force the shift-invert Lanczos path and the growing loop
-        monkeypatch.setattr(solvers, "DENSE_EIG_MAX", 20)
+        monkeypatch.setattr(eigen, "DENSE_EIG_MAX", 20)
     fmax = _cut_between(ref, 11)
     b = budget_band(model, part, retained, fmax)
     w_cut = (2 * np.pi * DEFAULT_FMAX_FACTOR * fmax) ** 2
@@ -84,7 +85,7 @@ def test_band_factor_and_cap(setup):
 def test_total_picks_the_globally_lowest(setup, total, sparse, monkeypatch):
     model, part, retained, ref = setup
     if sparse:
-        monkeypatch.setattr(solvers, "DENSE_EIG_MAX", 20)
+        monkeypatch.setattr(eigen, "DENSE_EIG_MAX", 20)
     b = budget_total(model, part, retained, total)
     tags = np.concatenate([np.full(r.size, i) for i, r in enumerate(ref)])
     order = np.argsort(np.concatenate(ref), kind="stable")[:total]

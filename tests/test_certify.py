@@ -10,10 +10,10 @@ from hypothesis import strategies as st
 
 from partcb.certify import sturm_check, sturm_shift
 from partcb.errors import CertificateError, PartcbError
+from partcb.linalg import available_solvers, dense_modes, inertia
 from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
 from partcb.rom import project
-from partcb.solvers import available_solvers, dense_modes, inertia
 from partcb.truss import paper_truss
 
 EPS = np.finfo(float).eps

@@ -12,13 +12,13 @@ from partcb import ModelError
 from partcb import check as chk
 from partcb.check import check_rom, default_io
 from partcb.io import load_rom, save_rom
+from partcb.linalg import dense_modes
 from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
 from partcb.plots import plot_check_frf as plot_frf
 from partcb.plots import plot_mac
 from partcb.report import write_check
 from partcb.rom import Basis, project
-from partcb.solvers import dense_modes
 
 FRF_TOL = 1e-5  # low-frequency FRF error of the good ROM is 1.3e-6
 

@@ -231,7 +231,7 @@ def test_one_shot_edge_models(files):
     folder, models = files
     with contextlib.chdir(folder):
         # a 1x1 model and every DOF retained: T = I, with every back end
-        from partcb.solvers import available_solvers
+        from partcb.linalg import available_solvers
 
         for solver in available_solvers():
             rc, err = _run(["reduce", *models["1x1"], "--retain", "0", "--modes", "0",

@@ -10,7 +10,7 @@ import scipy.sparse as sp
 import partcb
 from partcb.cli import main
 from partcb.io import load_rom, save_matrix, save_model
-from partcb.solvers import dense_modes
+from partcb.linalg import dense_modes
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,8 @@ from helpers import random_model
 from partcb import StructuralModel, reduce
 from partcb.check import check_rom
 from partcb.errors import ModelError, SingularMatrixError
+from partcb.linalg import available_solvers, dense_modes, factorize, lowest_modes
 from partcb.partition import Partition
-from partcb.solvers import available_solvers, dense_modes, factorize, lowest_modes
 
 N = 40
 PART = Partition.from_sets([np.arange(20), np.arange(20, N)], N)
@@ -83,9 +83,9 @@ def test_massless_dof_dense_and_sparse_solves(monkeypatch):
         np.testing.assert_allclose(w, w_ref, rtol=1e-10)
         np.testing.assert_allclose(Phi.T @ model.M @ Phi, np.eye(w.size), atol=1e-10)
         np.testing.assert_allclose(model.K @ Phi, model.M @ Phi * w, atol=1e-8)
-        import partcb.solvers as solvers
+        import partcb.linalg.eigen as eigen
 
-        monkeypatch.setattr(solvers, "DENSE_EIG_MAX", 10)  # the ARPACK path
+        monkeypatch.setattr(eigen, "DENSE_EIG_MAX", 10)  # the ARPACK path
         w6, _ = lowest_modes(model.K, model.M, 6)
         np.testing.assert_allclose(w6, w_ref[:6], rtol=1e-9)
 

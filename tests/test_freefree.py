@@ -4,15 +4,14 @@ import numpy as np
 import pytest
 from _models import free_truss
 
-from partcb import solvers
 from partcb.cli import main
 from partcb.errors import FreeFreeError
+from partcb.linalg import dense_modes, eigen
 from partcb.methods.budget import budget_total
 from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
 from partcb.response import mac
 from partcb.rom import project
-from partcb.solvers import dense_modes
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +111,7 @@ def test_floating_subdomain(truss, sparse, monkeypatch):
     # zero-frequency fixed-interface modes duplicate the rigid-body null space of K_oo
     model, w, V, lab = truss
     if sparse:  # shift-invert Lanczos on the singular k_1^o (retry with a mass shift)
-        monkeypatch.setattr(solvers, "DENSE_EIG_MAX", 30)
+        monkeypatch.setattr(eigen, "DENSE_EIG_MAX", 30)
     ret = _dofs(lab, R3)
     part = metis_partition(model, 1)
     budget = budget_total(model, part, ret, 40)
@@ -202,8 +201,8 @@ def test_shifted_solve_without_null_space_is_exact(truss):
     # if the singularity test fires on a regular K_oo (a false alarm on a very soft
     # structure), the shifted factor has no null space to deflate: the solve must still
     # return K_oo^-1 R, not (K_oo + alpha M_oo)^-1 R
+    from partcb.linalg import factorize, mass_shift
     from partcb.methods.partitioned import _solve_K_oo
-    from partcb.solvers import factorize, mass_shift
 
     model, _, _, lab = truss
     o = np.setdiff1d(np.arange(model.n_dof), _dofs(lab, R321))

@@ -46,7 +46,7 @@ def _imports(name: str) -> list[tuple[str, str | None, int]]:
                 continue
             for a in node.names:
                 sub = f"{target}.{a.name}"
-                if sub in MODULES:  # "from . import solvers": the module itself
+                if sub in MODULES:  # "from . import linalg": the module itself
                     out.append((sub, None, node.lineno))
                 else:
                     out.append((target, a.name, node.lineno))
@@ -100,3 +100,52 @@ def test_the_cycle_check_sees_a_cycle(monkeypatch):
     monkeypatch.setitem(GRAPH, "partcb.errors", [("partcb.cli", None, 1)])
     with pytest.raises(pytest.fail.Exception, match="import cycle"):
         test_no_import_cycle()
+
+
+#: Modules known to be over the size limit, still to be cut into rooms (a new module, or
+#: one that is not listed here, must keep to the limit).
+OVERSIZED = {
+    "partcb.certify",
+    "partcb.methods.budget",
+    "partcb.methods.partitioned",
+    "partcb.metrics",
+}
+
+#: Most lines a module of the package may have ("one concept per module").
+MAX_LINES = 500
+
+
+@pytest.mark.parametrize("name", sorted(set(MODULES) - OVERSIZED))
+def test_no_module_is_over_the_size_limit(name):
+    n = len(MODULES[name].read_text().splitlines())
+    assert n <= MAX_LINES, f"{MODULES[name].relative_to(SRC)} has {n} lines (limit {MAX_LINES})"
+
+
+def test_the_oversized_list_names_existing_modules():
+    assert set(OVERSIZED) <= set(MODULES)
+
+
+#: The factorization back ends: one module each, imported only inside `partcb.linalg`.
+BACKEND_MODULES = {f"partcb.linalg.{b}" for b in ("superlu", "pardiso", "cholmod", "mumps")}
+
+
+def test_back_end_modules_exist():
+    assert BACKEND_MODULES <= set(MODULES)
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_no_back_end_module_is_imported_outside_linalg(name):
+    if name.startswith("partcb.linalg"):
+        return
+    bad = [
+        f"{MODULES[name].relative_to(SRC)}:{line}: {target}"
+        for target, _, line in GRAPH[name]
+        if target in BACKEND_MODULES
+    ]
+    assert not bad, "back-end modules imported outside partcb.linalg:\n" + "\n".join(bad)
+
+
+def test_the_back_end_check_sees_an_import(monkeypatch):
+    monkeypatch.setitem(GRAPH, "partcb.rom", [("partcb.linalg.pardiso", None, 1)])
+    with pytest.raises(AssertionError, match="linalg/pardiso|partcb.linalg.pardiso"):
+        test_no_back_end_module_is_imported_outside_linalg("partcb.rom")

@@ -16,17 +16,17 @@ import scipy.io as sio
 import scipy.sparse as sp
 
 import partcb
-from partcb import solvers
+from partcb import linalg
 from partcb.errors import SingularMatrixError
 from partcb.io import load_rom
 from partcb.partition import metis_partition
 
 pytestmark = pytest.mark.skipif(
-    "mumps" not in solvers._BACKENDS,
+    not linalg.is_available("mumps"),
     reason="MUMPS back end not installed (apt-get install libmumps-dev openmpi-bin; "
     "pip install mpi4py pymumps)",
 )
-REF = "pardiso" if "pardiso" in solvers._BACKENDS else "splu"
+REF = "pardiso" if linalg.is_available("pardiso") else "splu"
 MPIRUN = shutil.which("mpirun")
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 RETAIN = [12, 40, 41, 97]
@@ -43,16 +43,16 @@ def lattice():
 
 
 def test_auto_never_picks_mumps():
-    assert "mumps" not in solvers.available_solvers()
-    assert "mumps" in solvers.SOLVER_NAMES
+    assert "mumps" not in linalg.available_solvers()
+    assert "mumps" in linalg.SOLVER_NAMES
 
 
 def test_block_solve_matches_reference(lattice):
     K = lattice.K
     B = np.random.default_rng(1).standard_normal((K.shape[0], 64))
-    F = solvers.factorize(K, "mumps", "K")
+    F = linalg.factorize(K, "mumps", "K")
     X = F.solve(B)
-    X0 = solvers.factorize(K, REF, "K").solve(B)
+    X0 = linalg.factorize(K, REF, "K").solve(B)
     assert X.shape == B.shape and X.dtype == np.float64
     assert _rel(X, X0) < 1e-12
     assert np.allclose(F.solve(B[:, 3]), X[:, 3], rtol=0, atol=1e-12 * np.abs(X).max())
@@ -61,20 +61,20 @@ def test_block_solve_matches_reference(lattice):
 
 
 def test_metis_ordering_is_a_permutation_and_beats_pord(monkeypatch):
-    from partcb import mpi
+    from partcb.mpi import mumps, ordering
 
     K = partcb.lattice_truss(24, 8, 8).K  # 4,416 DOF: big enough for orderings to differ
-    perm = mpi._metis_order(sp.triu(K, format="coo"))
+    perm = ordering.metis_order(sp.triu(K, format="coo"))
     assert np.array_equal(np.sort(perm), np.arange(1, K.shape[0] + 1))
     B = np.random.default_rng(2).standard_normal((K.shape[0], 3))
-    F = solvers.factorize(K, "mumps", "K")
+    F = linalg.factorize(K, "mumps", "K")
     assert F.stats["ordering"] == "metis" and F.stats["t_ordering"] > 0
-    monkeypatch.setattr(mpi, "ORDERING", "4")
-    G = solvers.factorize(K, "mumps", "K")
+    monkeypatch.setattr(mumps, "ORDERING", "4")
+    G = linalg.factorize(K, "mumps", "K")
     assert G.stats["ordering"] == "pord"
     # METIS's nested dissection is what makes MUMPS's factor as small as PARDISO's
     assert F.factor_nnz < 0.95 * G.factor_nnz
-    X0 = solvers.factorize(K, REF, "K").solve(B)
+    X0 = linalg.factorize(K, REF, "K").solve(B)
     assert _rel(F.solve(B), X0) < 1e-12 and _rel(G.solve(B), X0) < 1e-12
 
 
@@ -83,13 +83,13 @@ def test_memory_check_refuses_a_factorization_that_cannot_fit(lattice, monkeypat
 
     monkeypatch.setenv("PARTCB_MEM_AVAILABLE_MB", "0.5")  # a node with 0.5 MB to give
     with pytest.raises(MumpsError, match=r"in core needs about .* available: use --out-of-core"):
-        solvers.factorize(lattice.K, "mumps", "K")
-    with solvers.out_of_core(1), pytest.raises(MumpsError, match="out of core .* more nodes"):
-        solvers.factorize(lattice.K, "mumps", "K")
+        linalg.factorize(lattice.K, "mumps", "K")
+    with linalg.out_of_core(1), pytest.raises(MumpsError, match="out of core .* more nodes"):
+        linalg.factorize(lattice.K, "mumps", "K")
     monkeypatch.setenv("PARTCB_MEM_AVAILABLE_MB", "1e6")
     B = np.ones(lattice.K.shape[0])  # the refusals freed their MUMPS instances cleanly
-    x = solvers.factorize(lattice.K, "mumps", "K").solve(B)
-    assert _rel(x, solvers.factorize(lattice.K, REF, "K").solve(B)) < 1e-12
+    x = linalg.factorize(lattice.K, "mumps", "K").solve(B)
+    assert _rel(x, linalg.factorize(lattice.K, REF, "K").solve(B)) < 1e-12
 
 
 def test_reduced_model_matches_reference(lattice):
@@ -105,27 +105,27 @@ def test_reduced_model_matches_reference(lattice):
 
 def test_indefinite_and_singular_raise(lattice):
     with pytest.raises(SingularMatrixError, match="negative pivot"):
-        solvers.factorize(lattice.K - 3e6 * lattice.M, "mumps", "K - s M")
+        linalg.factorize(lattice.K - 3e6 * lattice.M, "mumps", "K - s M")
     free = partcb.lattice_truss(6, 3, 3, clamped=False)
     with pytest.raises(SingularMatrixError):
-        solvers.factorize(free.K, "mumps", "K_free")
+        linalg.factorize(free.K, "mumps", "K_free")
     # a free-free chain: singular, positive semi-definite (MUMPS error -10 or, depending
     # on the ordering, a round-off pivot that the test solve catches)
     n = 400
     L = sp.diags([np.r_[1.0, 2.0 * np.ones(n - 2), 1.0], -np.ones(n - 1), -np.ones(n - 1)],
                  [0, 1, -1], format="csr")  # fmt: skip
     with pytest.raises(SingularMatrixError, match="singular"):
-        solvers.factorize(L, "mumps", "L")
+        linalg.factorize(L, "mumps", "L")
     # singular to working precision, every pivot positive (lambda_min 1e-15, cond ~4e15):
     # no inertia test sees it, the test solve (condition number bound) does
     with pytest.raises(SingularMatrixError, match="condition number"):
-        solvers.factorize(L + 1e-15 * sp.eye(n), "mumps", "L")
+        linalg.factorize(L + 1e-15 * sp.eye(n), "mumps", "L")
 
 
 def test_inertia_matches_dense_eigenvalues():
     m = partcb.lattice_truss(16, 5, 5)  # above DENSE_EIG_MAX: a factorization counts
     A = m.K - 3e6 * m.M
-    got = solvers.inertia(A, solver="mumps")
+    got = linalg.inertia(A, solver="mumps")
     ev = np.linalg.eigvalsh(A.toarray())
     assert got == (int(np.sum(ev > 0)), int(np.sum(ev < 0)), 0, "mumps")
     assert got[1] > 0
@@ -136,9 +136,9 @@ def test_out_of_core_equals_in_core(lattice, backend, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # PARDISO writes its factor files to the working folder
     monkeypatch.setenv("MUMPS_OOC_TMPDIR", str(tmp_path))
     B = np.random.default_rng(2).standard_normal((lattice.n_dof, 20))
-    X0 = solvers.factorize(lattice.K, backend, "K").solve(B)
-    with solvers.out_of_core(1):
-        F = solvers.factorize(lattice.K, backend, "K")
+    X0 = linalg.factorize(lattice.K, backend, "K").solve(B)
+    with linalg.out_of_core(1):
+        F = linalg.factorize(lattice.K, backend, "K")
     if backend == "splu":
         assert "ooc_disk_mb" not in F.stats  # SuperLU has no out-of-core mode
     else:

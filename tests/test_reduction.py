@@ -175,7 +175,7 @@ def test_deterministic(truss):
 
 def test_sparse_eigsh_path_matches_dense():
     # subdomains above the dense threshold go through ARPACK shift-invert
-    from partcb.solvers import DENSE_EIG_MAX, lowest_modes
+    from partcb.linalg import DENSE_EIG_MAX, lowest_modes
     from partcb.truss import lattice_truss
 
     model = lattice_truss(8, 5, 6)

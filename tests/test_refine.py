@@ -6,6 +6,7 @@ from _models import free_truss
 from helpers import random_model
 
 from partcb import paper_truss
+from partcb.linalg import dense_modes
 from partcb.methods.partitioned import partitioned_basis
 from partcb.parallel import make_executor
 from partcb.partition import Partition, metis_partition
@@ -17,7 +18,6 @@ from partcb.response import (
     rom_modal_system,
 )
 from partcb.rom import project
-from partcb.solvers import dense_modes
 
 
 @pytest.fixture(scope="module")

@@ -6,6 +6,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 from helpers import random_model
 
+from partcb.linalg import fix_signs
 from partcb.methods import reduce
 from partcb.methods.balanced import BALANCED_MAX_DOF
 from partcb.methods.modal import full_state_space
@@ -13,7 +14,6 @@ from partcb.methods.substructure import craig_bampton_basis, interface_dofs
 from partcb.model import ModelError, StructuralModel
 from partcb.partition import Partition
 from partcb.rom import StateSpaceROM
-from partcb.solvers import fix_signs
 
 
 def _dense_eig(model):

@@ -5,18 +5,19 @@ import pytest
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-import partcb.solvers as solvers
+import partcb.linalg as linalg
+import partcb.linalg.factor as factor
 from partcb import truss
 from partcb.errors import FreeFreeError
-from partcb.methods.partitioned import partitioned_basis
-from partcb.partition import Partition
-from partcb.rom import project
-from partcb.solvers import (
+from partcb.linalg import (
     SingularMatrixError,
     available_solvers,
     factorize,
     lowest_modes,
 )
+from partcb.methods.partitioned import partitioned_basis
+from partcb.partition import Partition
+from partcb.rom import project
 from partcb.truss import lattice_truss
 
 FAST = [s for s in available_solvers() if s != "splu"]
@@ -38,7 +39,7 @@ def mid():
     # degenerate and the eigenvectors (hence T) are unique up to the fixed signs.
     model = lattice_truss(36, 6, 5)
     part = slab_partition(model, 4)
-    assert part.sizes.min() > solvers.DENSE_EIG_MAX
+    assert part.sizes.min() > linalg.DENSE_EIG_MAX
     tip = np.flatnonzero(model.node_coords[model.dof_nodes, 0] == 35.0)
     interior = np.flatnonzero(model.node_coords[model.dof_nodes, 0] == 17.0)
     retained = np.concatenate([tip[[0, 5, 40, 89]], interior[[2, 31]]])
@@ -153,7 +154,7 @@ def test_free_free_detection_in_reduction_still_works(free, solver):
 
 def test_missing_backend_falls_back_to_splu_with_a_warning(monkeypatch, mid):
     model, _, _ = mid
-    monkeypatch.setattr(solvers, "_BACKENDS", {"splu": solvers._BACKENDS["splu"]})
+    monkeypatch.setattr(factor, "_BACKENDS", {"splu": factor._BACKENDS["splu"]})
     assert available_solvers() == ["splu"]
     for name in ("pardiso", "cholmod"):
         with pytest.warns(RuntimeWarning, match=f"{name}.*not installed.*splu"):
@@ -163,10 +164,10 @@ def test_missing_backend_falls_back_to_splu_with_a_warning(monkeypatch, mid):
 
 
 def test_auto_prefers_pardiso_then_cholmod(monkeypatch):
-    fake = dict.fromkeys(("splu", "cholmod"), solvers._BACKENDS["splu"])
-    monkeypatch.setattr(solvers, "_BACKENDS", fake)
+    fake = dict.fromkeys(("splu", "cholmod"), factor._BACKENDS["splu"])
+    monkeypatch.setattr(factor, "_BACKENDS", fake)
     assert available_solvers() == ["cholmod", "splu"]
-    fake["pardiso"] = solvers._BACKENDS["splu"]
+    fake["pardiso"] = factor._BACKENDS["splu"]
     assert available_solvers() == ["pardiso", "cholmod", "splu"]
 
 
@@ -178,7 +179,7 @@ def test_unknown_solver_is_an_error():
 @pytest.mark.parametrize("solver", ALL)
 def test_lowest_modes_sparse_path_matches_dense_eigh(solver):
     model = lattice_truss(20, 4, 3)  # 684 DOF
-    assert model.n_dof > solvers.DENSE_EIG_MAX
+    assert model.n_dof > linalg.DENSE_EIG_MAX
     w, V = lowest_modes(model.K, model.M, 8, solver=solver)
     w_ref = sla.eigh(model.K.toarray(), model.M.toarray(), eigvals_only=True)[:8]
     np.testing.assert_allclose(w, w_ref, rtol=1e-10)
@@ -205,5 +206,5 @@ def test_indefinite_factorization_solves_K_minus_w2_M(solver):
 def test_one_rigid_rule():
     # round-off zeros are rigid; a soft genuine mode beside a stiff one is not
     w2 = np.array([-3e-5, 2e-4, 100.0, 1e12])
-    np.testing.assert_array_equal(solvers.is_rigid(w2), [True, True, False, False])
-    np.testing.assert_array_equal(solvers.is_rigid(w2, scale=1.0), [False, False, False, False])
+    np.testing.assert_array_equal(linalg.is_rigid(w2), [True, True, False, False])
+    np.testing.assert_array_equal(linalg.is_rigid(w2, scale=1.0), [False, False, False, False])

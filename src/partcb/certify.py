@@ -38,7 +38,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .errors import CertificateError
-from .solvers import Factor, inertia
+from .linalg import Factor, inertia
 
 #: Largest relative distance of the Sturm shift above the last mode it confirms.
 SIGMA_MAX_REL = 0.05
@@ -506,7 +506,7 @@ def sturm_check(
     sigma : float
         The shift; put it in a gap of the spectrum (`sturm_shift`), never on a mode.
     solver : str
-        Back end of the symmetric indefinite factorization (`partcb.solvers.inertia`).
+        Back end of the symmetric indefinite factorization (`partcb.linalg.inertia`).
 
     Returns
     -------

@@ -27,10 +27,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import SingularMatrixError
+from .linalg import is_rigid, lowest_modes, mass_shift
 from .model import ModelError, StructuralModel
 from .response import ModalSystem, frf_full, frf_modal, mac
 from .rom import ReducedModel
-from .solvers import is_rigid, lowest_modes, mass_shift
 from .validate import integer, real
 
 __all__ = [

@@ -39,6 +39,7 @@ import numpy as np
 
 from .errors import ModelError, PartcbError, require
 from .io.common import jsonable
+from .linalg import factorize
 from .lqg import LQG_ERRORS, LQGWeights, closed_loop_check, failed_loop, full_lqg_cost
 from .methods import METHOD_NAMES, get_method, reduce
 from .methods.balanced import BALANCED_MAX_DOF
@@ -59,7 +60,6 @@ from .model import StructuralModel, parse_dofs, retained_dofs
 from .partition import Partition
 from .report import runs_table, write_outputs
 from .rom import ROM, StateSpaceROM
-from .solvers import factorize
 from .validate import integer, real
 
 __all__ = [

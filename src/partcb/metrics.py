@@ -14,6 +14,7 @@ import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 
 from .errors import ModelError
+from .linalg import factorize, is_rigid, lowest_modes
 from .methods.modal import DEFAULT_XI, full_state_space
 from .model import StructuralModel
 from .response import (
@@ -26,7 +27,6 @@ from .response import (
     rom_modal_system,
 )
 from .rom import ROM, StateSpaceROM, modal_state_space
-from .solvers import factorize, is_rigid, lowest_modes
 
 __all__ = [
     "COMPARE_MAX_DOF",

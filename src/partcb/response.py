@@ -13,9 +13,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import ModelError
+from .linalg import dense_modes, factorize, is_rigid
 from .model import StructuralModel
 from .rom import modal_damping
-from .solvers import dense_modes, factorize, is_rigid
 
 __all__ = [
     "ModalSystem",
@@ -43,7 +43,7 @@ def _oscillator(omega2: np.ndarray, xi: np.ndarray, t: np.ndarray):
     t = np.asarray(t, dtype=float)[:, None]
     omega2 = np.asarray(omega2, dtype=float)
     scale = max(float(np.abs(omega2).max(initial=0.0)), np.finfo(float).tiny)
-    # the one rigid-body rule of partcb (solvers.is_rigid), relative to the largest
+    # the one rigid-body rule of partcb (linalg.is_rigid), relative to the largest
     rigid = is_rigid(omega2, scale)
     if np.any(omega2[~rigid] < 0):
         raise ModelError("a mode has a negative eigenvalue omega^2; the model is unstable")

@@ -16,8 +16,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .errors import ModelError, SingularMatrixError, require
+from .linalg import check_semidefinite, fix_signs, pencil_scale
 from .model import StructuralModel
-from .solvers import check_semidefinite, fix_signs, pencil_scale
 from .validate import damping_ratios
 
 __all__ = [

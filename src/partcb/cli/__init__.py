@@ -124,7 +124,7 @@ def _run(args) -> int:
 
 
 def _warn_idle_ranks(args: argparse.Namespace, n: int) -> None:
-    from ..solvers import DISTRIBUTED_NAMES
+    from ..linalg import DISTRIBUTED_NAMES
 
     if n > 1 and getattr(args, "solver", None) not in DISTRIBUTED_NAMES:
         print(

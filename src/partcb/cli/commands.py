@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 from ..errors import ModelError
+from ..linalg import SOLVER_NAMES
 from ..methods import METHOD_NAMES, get_method
-from ..solvers import SOLVER_NAMES
 from ..validate import integer, real
 from .common import (
     check_out_dir,

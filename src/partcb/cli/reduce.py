@@ -6,8 +6,8 @@ import argparse
 import sys
 
 from ..errors import ModelError
+from ..linalg import SOLVER_NAMES
 from ..refine import DEFAULT_MAX_STEPS
-from ..solvers import SOLVER_NAMES
 from .common import (
     Stages,
     check_out_dir,
@@ -232,12 +232,12 @@ def _reduce(p: argparse.ArgumentParser):
 
         from ..check import default_io
         from ..io import save_rom
+        from ..linalg import DISTRIBUTED_NAMES, available_solvers, out_of_core
         from ..methods import reduce
         from ..methods.budget import format_budget
         from ..model import retained_dofs
         from ..mpi import launcher_size
         from ..partition import format_partition_report, partition_report
-        from ..solvers import DISTRIBUTED_NAMES, available_solvers, out_of_core
 
         times: dict[str, float] = {}
         tic = time.perf_counter()
@@ -351,8 +351,8 @@ def _reduce(p: argparse.ArgumentParser):
 
         from ..certify import certificate_summary
         from ..check import check_rom
+        from ..linalg import is_rigid
         from ..report import write_check
-        from ..solvers import is_rigid
 
         info = rom.info
         if info.get("n_rigid_null"):

@@ -17,8 +17,8 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ..errors import ModelError, ModelFileError
+from ..linalg import fix_signs
 from ..rom import ROM, ReducedModel, StateSpaceROM
-from ..solvers import fix_signs
 from .common import FORMAT_KEY, atomic, extension, jsonable
 from .formats import read_file
 from .mat import write_mat5

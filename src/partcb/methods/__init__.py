@@ -18,10 +18,10 @@ from typing import Literal
 import numpy as np
 
 from ..errors import ModelError
+from ..linalg import SOLVER_NAMES
 from ..model import StructuralModel, parse_dofs
 from ..partition import Partition
 from ..rom import ROM, project
-from ..solvers import SOLVER_NAMES
 from ..validate import choice, mode_counts
 from .balanced import balanced_model
 from .budget import budgeted_basis

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import solvers
 from ..errors import ModelError
+from ..linalg import eigen, spectrum
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
 from ..refine import DEFAULT_MAX_STEPS
@@ -161,7 +161,7 @@ def _capacity(model: StructuralModel, blocks) -> list[int]:
 
     A massless DOF (no row in ``m_i^o``) has no finite frequency, so it adds no mode.
     """
-    return [solvers.n_massive(model.M[o][:, o]) for o, _ in blocks]
+    return [spectrum.n_massive(model.M[o][:, o]) for o, _ in blocks]
 
 
 def _dofs_text(n_massive: int, n: int) -> str:
@@ -229,7 +229,7 @@ class _Eig:
 def _dense_first(n_o: Sequence[int], guess: Sequence[int]) -> list[int]:
     # small subdomains are solved densely anyway: take all their modes at once
     # read at call time: tests lower the threshold
-    return [n if n <= solvers.DENSE_EIG_MAX else min(n, g) for n, g in zip(n_o, guess, strict=True)]
+    return [n if n <= eigen.DENSE_EIG_MAX else min(n, g) for n, g in zip(n_o, guess, strict=True)]
 
 
 def _lowest(res: Sequence[tuple[np.ndarray, np.ndarray]], total: int):

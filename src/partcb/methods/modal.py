@@ -17,10 +17,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ModelError, SingularMatrixError
+from ..linalg import dense_modes, factorize, lowest_modes, mass_shift
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
 from ..rom import Basis, modal_state_space
-from ..solvers import dense_modes, factorize, lowest_modes, mass_shift
 
 __all__ = [
     "DEFAULT_XI",

@@ -42,11 +42,7 @@ import scipy.sparse as sp
 
 from ..certify import Interior, ritz_bounds, ritz_residuals, sturm_check, sturm_shift
 from ..errors import FreeFreeError, IndefiniteError, ModelError, SingularMatrixError
-from ..model import StructuralModel, retained_dofs
-from ..partition import Partition
-from ..refine import DEFAULT_MAX_STEPS, refine_basis, target_count
-from ..rom import Basis
-from ..solvers import (
+from ..linalg import (
     Factor,
     check_semidefinite,
     factorize,
@@ -56,6 +52,10 @@ from ..solvers import (
     n_massive,
     out_of_core,
 )
+from ..model import StructuralModel, retained_dofs
+from ..partition import Partition
+from ..refine import DEFAULT_MAX_STEPS, refine_basis, target_count
+from ..rom import Basis
 
 __all__ = [
     "FreeFreeError",
@@ -111,7 +111,7 @@ def subdomain_eig(K_i: sp.spmatrix, M_i: sp.spmatrix, n_q: int, solver: str, shi
 
     A floating subdomain (singular ``k_i^o``) is solved with a negative mass shift.
     Module-level so that process pools and Dask can ship it. Always in core and on a local
-    back end (`partcb.solvers.local_solver`): a distributed or out-of-core factor only pays
+    back end (`partcb.linalg.local_solver`): a distributed or out-of-core factor only pays
     for the one big ``K_oo``, not for ARPACK's one-vector solves with small blocks.
     """
     solver = local_solver(solver)

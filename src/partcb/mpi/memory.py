@@ -1,0 +1,64 @@
+"""Memory figures of a rank and the check that refuses a factorization that cannot fit."""
+
+from __future__ import annotations
+
+import os
+import resource
+
+__all__ = ["peak_rss_mb", "mem_available_mb", "check_memory"]
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process so far, in MB."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def mem_available_mb() -> float | None:
+    """Memory this node can still give, in MB (``MemAvailable``); None if unknown.
+
+    ``PARTCB_MEM_AVAILABLE_MB`` overrides it (a batch job's limit that the node's figure
+    does not show, or a test).
+    """
+    env = os.environ.get("PARTCB_MEM_AVAILABLE_MB")
+    if env:
+        return float(env)
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(reps: list[dict], out_of_core: bool, mem_relax: int) -> None:
+    """Refuse a factorization that MUMPS's analysis says will not fit in memory.
+
+    Without this the OOM killer ends the job minutes later with no word of why. The
+    estimates include the ``ICNTL(14)`` relaxation, which is mostly never touched: it is
+    taken off, so only a factorization that needs more than the node has is refused.
+    """
+    key = "est_ooc_mb" if out_of_core else "est_incore_mb"
+    nodes: dict[str, list] = {}
+    for r in reps:
+        est, avail = r.get(key), r.get("mem_available_mb")
+        if est is None or avail is None or est <= 0:
+            continue
+        node = nodes.setdefault(r.get("host", "?"), [0.0, 0, avail])
+        node[0] += est / (1.0 + mem_relax / 100.0)
+        node[1] += 1
+        node[2] = min(node[2], avail)
+    for host, (need, count, avail) in nodes.items():
+        if need > avail:
+            what = "out of core" if out_of_core else "in core"
+            hint = (
+                "more nodes"
+                if out_of_core
+                else "--out-of-core (MUMPS then needs about "
+                f"{max(r.get('est_ooc_mb') or 0 for r in reps):,.0f} MB per rank) or more nodes"
+            )
+            raise MemoryError(
+                f"MUMPS's analysis says the factorization {what} needs about {need:,.0f} MB "
+                f"on {host} ({count} rank(s)) and {avail:,.0f} MB are available: use {hint}"
+            )
