@@ -201,3 +201,82 @@ def test_chunked_certificate_equals_one_block(monkeypatch):
     for key in ("error_bound", "linear_bound", "lower"):
         a, b = np.asarray(chunked[key]), np.asarray(whole[key])
         assert np.allclose(a, b, rtol=1e-9, atol=0), key
+
+
+def _twin(K1: sp.spmatrix, M1: sp.spmatrix):
+    """Two identical uncoupled copies: every eigenvalue of the pair is (exactly) double."""
+    from partcb.model import StructuralModel
+
+    return StructuralModel(K=sp.block_diag([K1, K1]).tocsr(), M=sp.block_diag([M1, M1]).tocsr())
+
+
+def _chain(n: int, k: float = 1e4):
+    main = np.full(n, 2 * k)
+    main[-1] = k  # clamped at one end, free at the other
+    off = -k * np.ones(n - 1)
+    return sp.diags([main, off, off], [0, 1, -1]).tocsr(), sp.identity(n, format="csr")
+
+
+@pytest.mark.parametrize("n_target", [5, 6])
+def test_sturm_passes_at_a_double_eigenvalue_two_chains(n_target):
+    """Issue 15 item 2: two identical 150-mass chains, a target ending inside a double.
+
+    The shift used to land between the two members of the double eigenvalue 5/6, and the
+    count reported one exact mode missing although the ROM had both.
+    """
+    from partcb import reduce
+
+    n = 150
+    model = _twin(*_chain(n))
+    w, _ = _exact(model)
+    assert np.isclose(w[4], w[5], rtol=1e-10)  # modes 5 and 6 are one double
+    rom = reduce(
+        model,
+        partition=metis_partition(model, 4),
+        retained=[n - 1, 2 * n - 1],
+        n_modes=30,
+        tol=1e-6,
+        n_target=n_target,
+        sturm=True,
+    )
+    st = rom.info["certificate"]["sturm"]
+    assert st["n_below"] == int(np.sum(w < st["sigma"]))  # the count itself is right
+    assert st["passed"] and st["n_rom_below"] == st["n_below"] >= 6, st
+    # the per-index bounds are used (not the fallback) and hold for the true errors
+    eb = np.asarray(rom.error_bound)
+    err = (rom.omega2[:6] - w[:6]) / w[:6]
+    assert np.all(err <= eb[:6] + 1e-12) and eb[:6].max() < 1e-5
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(15, 30),
+    n_target=st.integers(1, 8),
+    cut=st.integers(0, 7),
+)
+def test_sturm_at_forced_double_eigenvalues(seed, n, n_target, cut):
+    """Twin random models (all eigenvalues double): the count passes with every mode in
+    the ROM wherever the target ends, and fails when one exact mode is cut from it."""
+    from partcb.certify import sturm_rom
+
+    one = random_model(n, seed=seed)
+    model = _twin(one.K, one.M)
+    w, V = _exact(model)
+    part = Partition(np.repeat([0, 1], n))
+    basis = partitioned_basis(
+        model, part, [10, 10], retained=[0, n], tol=1e-9, n_target=n_target, sturm=True
+    )
+    rom = project(model, basis, method="partitioned")
+    st_ = rom.info["certificate"]["sturm"]
+    assert st_["n_below"] == int(np.sum(w < st_["sigma"]))
+    assert st_["passed"], st_
+    # cut one exact eigenvector below the shift from the basis: now a mode IS missing
+    cut = min(cut, st_["n_below"] - 1)
+    phi = V[:, [cut]]
+    T_cut = basis.T - phi @ (phi.T @ (model.M @ basis.T))
+    U, sv, _ = np.linalg.svd(T_cut, full_matrices=False)
+    rom_cut = project(model, basis.__class__(U[:, sv > 1e-8 * sv[0]], basis.retained, {}),
+                      method="cut")  # fmt: skip
+    res = sturm_rom(model, rom_cut, st_["n_rom_below"])
+    assert not res.passed and res.n_missing >= 1, res

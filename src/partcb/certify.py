@@ -50,6 +50,7 @@ __all__ = [
     "ritz_residuals",
     "RitzResiduals",
     "SturmResult",
+    "cluster_end",
     "sturm_check",
     "sturm_rom",
     "certificate_summary",
@@ -409,12 +410,18 @@ class SturmResult:
         Reduced eigenvalues below ``sigma``.
     backend : str
         Which factorization counted.
+    n_uncertain : int
+        Reduced eigenvalues above ``sigma`` whose certified interval ``[lower_j,
+        omega2_j]`` reaches below it (0 where the shift lies in a real gap,
+        `sturm_shift`): their exact eigenvalue may lie below ``sigma``, so that many
+        extra exact ones are not "missing".
     """
 
     sigma: float
     n_below: int
     n_rom_below: int
     backend: str
+    n_uncertain: int = 0
 
     @property
     def passed(self) -> bool:
@@ -423,13 +430,19 @@ class SturmResult:
 
     @property
     def n_missing(self) -> int:
-        """Exact eigenvalues below ``sigma`` that the ROM does not have."""
-        return max(self.n_below - self.n_rom_below, 0)
+        """Exact eigenvalues below ``sigma`` that no certified interval of the ROM reaches."""
+        return max(self.n_below - self.n_rom_below - self.n_uncertain, 0)
 
     @classmethod
     def from_dict(cls, d: dict) -> SturmResult:
         """The inverse of `to_dict`."""
-        return cls(float(d["sigma"]), int(d["n_below"]), int(d["n_rom_below"]), d["backend"])
+        return cls(
+            float(d["sigma"]),
+            int(d["n_below"]),
+            int(d["n_rom_below"]),
+            d["backend"],
+            int(d.get("n_uncertain", 0)),
+        )
 
     def to_dict(self) -> dict:
         """JSON-serialisable summary."""
@@ -438,6 +451,7 @@ class SturmResult:
             "n_below": self.n_below,
             "n_rom_below": self.n_rom_below,
             "backend": self.backend,
+            "n_uncertain": self.n_uncertain,
             "passed": self.passed,
         }
 
@@ -449,14 +463,48 @@ class SturmResult:
                 f"Sturm check passed: {self.n_below} exact modes below {f:.4g} Hz, "
                 f"all {self.n_rom_below} in the ROM ({self.backend} inertia)"
             )
+        if self.n_missing == 0:  # the shift sat in a certified interval: no verdict
+            return (
+                f"Sturm check inconclusive: {self.n_below} exact modes below {f:.4g} Hz, the "
+                f"ROM has {self.n_rom_below} and {self.n_uncertain} more whose certified "
+                f"interval reaches below the shift ({self.backend} inertia)"
+            )
         return (
             f"Sturm check FAILED: {self.n_below} exact modes below {f:.4g} Hz, "
             f"the ROM has {self.n_rom_below} ({self.n_missing} missing; {self.backend} inertia)"
         )
 
 
+def cluster_end(omega2: np.ndarray, lower: np.ndarray, n: int) -> int:
+    """``n`` moved up past every cluster it ends inside: the first index of a real gap.
+
+    The certified interval of reduced eigenvalue j is ``[lower_j, omega2_j]`` (Ritz values
+    are upper bounds). Consecutive intervals that overlap or touch form a cluster, as in
+    `ritz_bounds`: a (numerically) double eigenvalue is one. A Sturm shift placed inside
+    a cluster splits it, and then the exact eigenvalue of a member above the shift may lie
+    below it (a false "missing mode"); so the count confirms whole clusters only.
+
+    Parameters
+    ----------
+    omega2, lower : ndarray
+        Reduced eigenvalues (ascending) and their certified lower bounds.
+    n : int
+        Modes asked for (1 <= n <= len(omega2)).
+
+    Returns
+    -------
+    int
+        The smallest ``m >= n`` with ``lower[m] > omega2[m-1]`` (``len(omega2)`` if none).
+    """
+    m = int(n)
+    # "touch" with a relative margin: bounds at round-off level still make one cluster
+    while m < omega2.size and lower[m] <= omega2[m - 1] + 1e-9 * abs(omega2[m - 1]):
+        m += 1
+    return m
+
+
 def sturm_shift(omega2: np.ndarray, lower: np.ndarray, n: int) -> float:
-    """A shift between reduced eigenvalue ``n`` and the lower bound of the next one.
+    """A shift in the gap after reduced eigenvalue ``n`` (or after its cluster).
 
     Parameters
     ----------
@@ -465,24 +513,27 @@ def sturm_shift(omega2: np.ndarray, lower: np.ndarray, n: int) -> float:
     lower : ndarray
         Certified lower bounds of the exact eigenvalues (`ritz_bounds`' ``lower``).
     n : int
-        Number of reduced eigenvalues the count should confirm (1 <= n <= len(omega2)).
+        Number of reduced eigenvalues the count should confirm (1 <= n <= len(omega2));
+        moved up to the end of the cluster mode n belongs to (`cluster_end`).
 
     Returns
     -------
     float
-        ``sigma`` in the middle of the gap (geometric mean where both ends are positive),
-        at most `SIGMA_MAX_REL` above ``omega2[n-1]``: the next reduced eigenvalue may be
-        far above the next exact one (a mode the ROM misses), and a shift close to mode
-        n still proves the index of modes 1..n if none is missing there.
+        ``sigma`` in the middle of the gap between the cluster's top ``omega2[m-1]`` and the
+        next lower bound ``lower[m]`` (geometric mean where both ends are positive), at
+        most `SIGMA_MAX_REL` above ``omega2[m-1]``: the next reduced eigenvalue may be far
+        above the next exact one (a mode the ROM misses), and a shift close to mode m
+        still proves the index of modes 1..m if none is missing there. It never lies in
+        a certified interval of the consecutive run, so the count of reduced eigenvalues
+        below it is that of whole clusters.
     """
     if not 1 <= n <= omega2.size:
         raise CertificateError(f"cannot place a Sturm shift after mode {n} of {omega2.size}")
+    n = cluster_end(omega2, lower, n)
     a = float(omega2[n - 1])
     if n == omega2.size:
         return a * (1 + 1e-3) + 1e-3 * abs(a)
-    b = float(max(lower[n], a))
-    if b <= a * (1 + 1e-9):  # no proven gap: sit just above mode n
-        b = float(omega2[n])
+    b = float(lower[n])  # > a (cluster_end)
     mid = float(np.sqrt(a * b)) if a > 0 else 0.5 * (a + b)
     return min(mid, a + SIGMA_MAX_REL * abs(a)) if a != 0 else mid
 
@@ -493,6 +544,7 @@ def sturm_check(
     omega2: np.ndarray,
     sigma: float,
     *,
+    lower: np.ndarray | None = None,
     solver: str = "auto",
 ) -> SturmResult:
     """Count the exact eigenvalues below ``sigma`` and compare with the ROM's.
@@ -505,6 +557,10 @@ def sturm_check(
         The reduced eigenvalues.
     sigma : float
         The shift; put it in a gap of the spectrum (`sturm_shift`), never on a mode.
+    lower : ndarray, optional
+        Certified lower bounds of the exact eigenvalues (`ritz_bounds`' ``lower``): the
+        reduced eigenvalues above ``sigma`` whose interval reaches below it are counted
+        as uncertain (``SturmResult.n_uncertain``), not as modes the ROM lacks.
     solver : str
         Back end of the symmetric indefinite factorization (`partcb.linalg.inertia`).
 
@@ -518,8 +574,10 @@ def sturm_check(
         raise CertificateError(
             f"K - sigma M is singular at sigma = {sigma:.6g}: the shift sits on an eigenvalue"
         )
-    n_rom = int(np.sum(np.asarray(omega2) < sigma))
-    return SturmResult(float(sigma), int(n_neg), n_rom, backend)
+    w = np.asarray(omega2)
+    n_rom = int(np.sum(w < sigma))
+    n_unc = 0 if lower is None else int(np.sum((w >= sigma) & (np.asarray(lower) < sigma)))
+    return SturmResult(float(sigma), int(n_neg), n_rom, backend, n_unc)
 
 
 def certificate_summary(
@@ -600,4 +658,4 @@ def sturm_rom(model, rom, n: int | None = None, *, solver: str = "auto") -> Stur
         lower = w if eb is None else w / (1 + np.asarray(eb))
     lower = np.asarray(lower)
     sigma = sturm_shift(w, lower, n)
-    return sturm_check(model.K, model.M, w, sigma, solver=solver)
+    return sturm_check(model.K, model.M, w, sigma, lower=lower, solver=solver)

@@ -543,10 +543,11 @@ def _certify(
     # the modes the tolerance is about: the refinement's targets, or the same rule
     n = n_target or target_count(omega2, n_q, cutoff)
     n = int(min(max(n, 1), omega2.size))
-    sigma = sturm_shift(omega2, b["lower"], n)
-    res = sturm_check(interior.K, interior.M, omega2, sigma, solver=solver)
+    sigma = sturm_shift(omega2, b["lower"], n)  # after n, or after the cluster it is in
+    res = sturm_check(interior.K, interior.M, omega2, sigma, lower=b["lower"], solver=solver)
     if res.passed:
-        b = ritz_bounds(omega2, T, interior, residuals=r, proved=(n, sigma))
+        proved = (res.n_rom_below, sigma)
+        b = ritz_bounds(omega2, T, interior, residuals=r, proved=proved)
     else:
         b["error_bound"] = b["linear_bound"]
     b["sturm"] = res.to_dict()
