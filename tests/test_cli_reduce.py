@@ -396,3 +396,47 @@ def test_missing_extra_gives_one_line(monkeypatch, capsys, tmp_path):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1
     assert "pip install 'partcb[control]'" in err[0]
+
+
+def _static_gain(A, B, C, D):
+    """``D - C A^-1 B``: the state space's DC gain (A is invertible: no rigid-body mode)."""
+    return D - C @ np.linalg.solve(A, B)
+
+
+def test_default_outputs_are_collocated(tmp_path, capsys):
+    """Issue 15 item 3: with --inputs and no --sensors the outputs are S1 = B0'.
+
+    B0's columns at DOF 83, 12, 40, 41 (not sorted): output i must be the displacement
+    at input i, so the ROM's static gain is the full model's B0' K^-1 B0 (the partitioned
+    basis holds the static response of the retained DOF exactly). It was 94 % off with
+    the outputs at the retained DOF in sorted order.
+    """
+    model = partcb.paper_truss().model
+    n = model.n_dof
+    cols = [83, 12, 40, 41]
+    rng = np.random.default_rng(3)
+    B0 = sp.csr_matrix(
+        (rng.uniform(0.5, 2.0, 4), (cols, np.arange(4))), shape=(n, 4)
+    )  # unequal forces: B0' is not just a selection either
+    ref = B0.T.toarray() @ np.linalg.solve(model.K.toarray(), B0.toarray())  # dense reference
+    for name, A in (("K", model.K), ("M", model.M), ("B0", B0)):
+        save_matrix(A, tmp_path / f"{name}.mtx")
+    out = tmp_path / "rom.npz"
+    files = ["-K", tmp_path / "K.mtx", "-M", tmp_path / "M.mtx", "--inputs", tmp_path / "B0.mtx"]
+    rc, _, _ = _run(
+        ["reduce", *files, "--subdomains", "2", "--modes", "20", "--out", out, "-q"], capsys
+    )
+    assert rc == 0
+    cli = load_rom(out)
+    G = _static_gain(*cli.state_space())
+    assert np.abs(G - ref).max() <= 1e-8 * np.abs(ref).max()
+    # the Python API: the same files give the same outputs, and to_control() works
+    api_model = partcb.load_model(
+        stiffness=tmp_path / "K.mtx", mass=tmp_path / "M.mtx", inputs=tmp_path / "B0.mtx"
+    )
+    np.testing.assert_array_equal(api_model.S1.toarray(), B0.T.toarray())
+    from partcb.partition import metis_partition
+
+    rom = partcb.reduce(api_model, partition=metis_partition(api_model, 2), n_modes=20)
+    ss = rom.to_control()
+    assert np.abs(_static_gain(ss.A, ss.B, ss.C, ss.D) - ref).max() <= 1e-8 * np.abs(ref).max()

@@ -28,7 +28,7 @@ import scipy.sparse as sp
 
 from .errors import SingularMatrixError
 from .linalg import is_rigid, lowest_modes, mass_shift
-from .model import ModelError, StructuralModel
+from .model import ModelError, StructuralModel, collocated_outputs
 from .response import ModalSystem, frf_full, frf_modal, mac
 from .rom import ReducedModel
 from .validate import integer, real
@@ -218,9 +218,10 @@ def default_io(model: StructuralModel, retained: np.ndarray) -> StructuralModel:
     """Give a model without actuators or sensors unit ones at the retained DOF.
 
     Where ``B0`` is missing it becomes ``[e_s1, e_s2, ...]`` (unit forces at the
-    retained DOF); where ``S1`` and ``S2`` are missing, ``S1 = B0'``-like rows
-    ``e_s'`` (displacements of the retained DOF). So a model given as a bare K, M
-    pair still has a non-empty input-output map for the state-space of Eq. (18).
+    retained DOF); where ``S1`` and ``S2`` are missing, ``S1 = B0'`` (given or default
+    B0: `partcb.model.collocated_outputs`, the one rule of the default outputs), so
+    output i is the displacement at input i. So a model given as a bare K, M pair still
+    has a non-empty input-output map for the state-space of Eq. (18).
 
     Parameters
     ----------
@@ -237,9 +238,7 @@ def default_io(model: StructuralModel, retained: np.ndarray) -> StructuralModel:
     changes = {}
     if model.B0 is None and r:
         changes["B0"] = sp.csr_matrix((np.ones(r), (retained, np.arange(r))), shape=(n, r))
-    if model.S1 is None and r:
-        changes["S1"] = sp.csr_matrix((np.ones(r), (np.arange(r), retained)), shape=(r, n))
-    return model.with_(**changes) if changes else model
+    return collocated_outputs(model.with_(**changes) if changes else model)
 
 
 def _off_resonance(w: np.ndarray, res: np.ndarray, rel: float = 5e-3) -> np.ndarray:

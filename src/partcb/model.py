@@ -19,6 +19,7 @@ __all__ = [
     "PartcbError",
     "ModelError",
     "StructuralModel",
+    "collocated_outputs",
     "parse_dofs",
     "retained_dofs",
 ]
@@ -325,3 +326,26 @@ def retained_dofs(model: StructuralModel, extra: str | Iterable[int | str] = ())
         if S is not None:
             parts.append(np.unique(S.tocoo().col))
     return np.unique(np.concatenate(parts).astype(np.int64))
+
+
+def collocated_outputs(model: StructuralModel) -> StructuralModel:
+    """The one default of the outputs: where a model has inputs but no sensors, ``S1 = B0'``.
+
+    Output i is then the displacement of input i's DOF (collocated, in the order of the
+    columns of B0), so the static gain ``S1 K^-1 B0 = B0' K^-1 B0`` is symmetric positive
+    (semi-)definite. `partcb.io.load_model` and the CLI (`partcb.check.default_io`) both
+    apply it, so a model read from files gets the same outputs by either road.
+
+    Parameters
+    ----------
+    model : StructuralModel
+
+    Returns
+    -------
+    StructuralModel
+        ``model`` itself if it has sensors (S1 or S2) or no inputs, else a copy with
+        ``S1 = B0'`` (and ``S2 = 0``).
+    """
+    if model.B0 is None or model.S1 is not None:
+        return model
+    return model.with_(S1=sp.csr_matrix(model.B0.T))

@@ -142,8 +142,8 @@ def _compare(p: argparse.ArgumentParser):
         "'partcb compare paper' runs the paper's truss. On your model, --sizes are reduced "
         "sizes N_r in DOF (balanced truncation keeps 2 N_r states); a method that has no "
         "model of a size (Guyan off N_r = retained DOF, Craig-Bampton below interface + "
-        "retained) is left out. Without --inputs/--sensors the retained DOF are unit force "
-        "inputs and displacement outputs."
+        "retained) is left out. Without --inputs the retained DOF are unit force inputs; "
+        "without --sensors the outputs are collocated with the inputs (S1 = B0')."
     )
     p.add_argument("source", nargs="?", choices=["paper"], help="'paper': the paper's truss")
     model_options(p)

@@ -87,8 +87,9 @@ def freqs(freq_hz, n: int = 8) -> str:
 def _reduce(p: argparse.ArgumentParser):
     p.epilog = (
         "Without --inputs the retained DOF act as unit force inputs (B0 = columns of the "
-        "identity at the retained DOF) and, without --sensors, as displacement outputs "
-        "(S1 = B0'), so the state-space is never empty."
+        "identity at the retained DOF). Without --sensors the outputs are collocated with "
+        "the inputs, S1 = B0' (output i is the displacement at input i, in the order of "
+        "B0's columns), so the state-space is never empty."
     )
     model_options(p)
     g = p.add_argument_group("reduction")
@@ -244,7 +245,8 @@ def _reduce(p: argparse.ArgumentParser):
         model = load_cli_model(args)
         times["load"] = time.perf_counter() - tic
         stages.next()
-        given_io = (model.B0 is not None, model.S1 is not None)
+        # outputs that are S1 = B0' were given so or are load_model's default: say so
+        given_io = (model.B0 is not None, model.S1 is not None and not _collocated(model))
         retained = retained_dofs(model, args.retain)
         if retained.size == 0:
             raise ModelError("nothing to retain: give --retain DOFS or --inputs B0")
@@ -254,7 +256,7 @@ def _reduce(p: argparse.ArgumentParser):
             f"model {model.name}: {model.n_dof} DOF, {model.n_inputs} inputs"
             + ("" if given_io[0] else " (unit forces at the retained DOF)")
             + f", {model.n_outputs} outputs"
-            + ("" if given_io[1] else " (displacements of the retained DOF)"),
+            + ("" if given_io[1] else " (collocated: S1 = B0', the displacements at the inputs)"),
         )
         labels = model.labels
         say(
@@ -340,6 +342,12 @@ def _reduce(p: argparse.ArgumentParser):
         times["save"] = time.perf_counter() - t0
         stages.next()
         return model, rom, times, sturm
+
+    def _collocated(model) -> bool:
+        B0, S1, S2 = model.B0, model.S1, model.S2
+        if B0 is None or S1 is None or S1.shape != B0.T.shape or S2.nnz:
+            return False
+        return (S1 != B0.T).nnz == 0
 
     def _step_line(step: int, worst: float) -> None:
         print(f"refine: step {step}, largest target bound {worst:.1e}", file=sys.stderr)

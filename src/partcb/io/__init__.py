@@ -42,7 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import MissingExtraError, ModelError, ModelFileError
-from ..model import StructuralModel
+from ..model import StructuralModel, collocated_outputs
 from .common import (
     FORMAT_KEY,
     as_matrix,
@@ -249,7 +249,9 @@ def load_model(
     Returns
     -------
     StructuralModel
-        Validated model; labels ``"node:DIR"`` where the file carries them.
+        Validated model; labels ``"node:DIR"`` where the file carries them. A model with
+        inputs and no sensors gets the collocated outputs ``S1 = B0'``
+        (`partcb.model.collocated_outputs`, as the CLI).
 
     Raises
     ------
@@ -306,9 +308,10 @@ def load_model(
     if symmetry_rtol is not None:
         extras["symmetry_rtol"] = symmetry_rtol
     try:
-        return StructuralModel(**mats, **extras)
+        model = StructuralModel(**mats, **extras)
     except ModelError as exc:
         raise ModelError(f"{where}: {exc}") from None
+    return collocated_outputs(model)
 
 
 # ------------------------------------------------------------------------ writers
