@@ -1,5 +1,7 @@
 """`partcb.reduce` is what `partcb reduce` runs: the same budgets give the same ROM."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -31,7 +33,12 @@ def truss_files(tmp_path_factory):
             ["--fmax-hz", "3", "--fmax-factor", "2", "--max-modes", "25"],
             {"fmax_hz": 3.0, "fmax_factor": 2.0, "max_modes": 25},
         ),
+        (["--modes", "40", "--tol", "0"], {"n_modes": 40, "tol": 0}),
         (["--modes", "40", "--tol", "0"], {"n_modes": 40, "tol": None}),
+        (
+            ["--modes", "30", "--max-steps", "1", "--sturm"],
+            {"n_modes": 30, "max_steps": 1, "sturm": True},
+        ),  # fmt: skip
         (
             ["--modes", "40", "--tol", "1e-9", "--target-modes", "12"],
             {"n_modes": 40, "tol": 1e-9, "n_target": 12},
@@ -48,7 +55,7 @@ def test_reduce_equals_the_cli(truss_files, tmp_path, argv, kwargs):
     )
     assert rc == 0
     cli = load_rom(out)
-    kwargs = {"tol": 1e-6, **kwargs}  # the CLI refines to 1e-6 unless told otherwise
+    # no tol: the API's default is the CLI's (refined to 1e-6)
     api = partcb.reduce(model, partition=part, solver="splu", **kwargs)
     # bit-identical: the CLI runs this very call
     for key in ("K_red", "M_red", "B_red", "S1_red", "Phi", "omega2", "error_bound"):
@@ -73,8 +80,6 @@ def test_budget_options_are_checked(truss_files):
         partcb.reduce(model, partition=part, n_modes=10, fmax_hz=3.0)
     with pytest.raises(partcb.ModelError, match="go with fmax_hz"):
         partcb.reduce(model, partition=part, n_modes=10, max_modes=5)
-    with pytest.raises(partcb.ModelError, match="needs a partition"):
-        partcb.reduce(model, n_modes=10)
     with pytest.raises(
         partcb.ModelError, match="unknown reduction method 'nope'; known: partitioned"
     ):
@@ -84,3 +89,48 @@ def test_budget_options_are_checked(truss_files):
 def test_method_records_are_the_one_list():
     assert METHOD_NAMES == tuple(m.name for m in METHODS)
     assert get_method("balanced").first_order and get_method("partitioned").needs_partition
+
+
+def test_the_defaults_are_the_clis(truss_files, tmp_path):
+    """Issue 15 item 6: ``reduce(model, n_modes=40)`` is ``partcb reduce --modes 40``.
+
+    No partition (the CLI's default: one subdomain), no tol (the CLI refines to 1e-6):
+    the same ROM bit for bit.
+    """
+    model, _, folder = truss_files
+    out = tmp_path / "rom.npz"
+    argv = ["reduce", "--model", str(folder / "truss.npz"), "--modes", "40"]
+    assert main(argv + ["--solver", "splu", "--out", str(out), "-q"]) == 0
+    cli = load_rom(out)
+    api = partcb.reduce(model, n_modes=40, solver="splu")
+    for key in ("K_red", "M_red", "B_red", "S1_red", "Phi", "omega2", "error_bound"):
+        assert np.array_equal(getattr(api, key), getattr(cli, key)), key
+    assert api.info["n_subdomains"] == 1 and api.info["refine"]["tol"] == 1e-6
+    assert api.info["refine"]["steps"] == cli.info["settings"]["refine"]["steps"]
+
+
+@pytest.mark.parametrize(
+    "kwargs, flag, match",
+    [
+        ({"tol": float("nan")}, "--tol", "must be finite"),
+        ({"tol": -1}, "--tol", r"must lie in \[0, 1\)"),
+        ({"tol": 2}, "--tol", r"must lie in \[0, 1\)"),
+        ({"max_steps": -1}, "--max-steps", "must be at least 0"),
+        ({"n_target": 0}, "--target-modes", "must be at least 1"),
+        ({"subdomains": 0}, "--subdomains", "must be at least 1"),
+        ({"fmax_hz": -3.0}, "--fmax-hz", r"must lie in \(0, inf\)"),
+    ],
+)
+def test_api_and_cli_refuse_alike(truss_files, tmp_path, capsys, kwargs, flag, match):
+    """The one validation: the API names the parameter, the CLI its flag, same rule."""
+    model, _, folder = truss_files
+    ((key, value),) = kwargs.items()
+    api_kw = {"n_modes": 10, **kwargs} if key != "fmax_hz" else kwargs
+    with pytest.raises(partcb.ModelError, match=f"^{key} {match}"):
+        partcb.reduce(model, **api_kw)
+    budget = [] if key == "fmax_hz" else ["--modes", "10"]
+    argv = ["reduce", "--model", str(folder / "truss.npz"), *budget, flag, str(value)]
+    assert main(argv + ["--out", str(tmp_path / "x.npz"), "-q"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and re.search(f"{flag} {match}", err), err
+    assert not (tmp_path / "x.npz").exists()

@@ -171,7 +171,10 @@ def method_options(
         counts = split(size) if split is not None else None
         if counts is None:
             counts = _by_frequency(model, partition, retained, size - n_s, solver)
-        return {"partition": partition, "n_modes": counts, "retained": retained}
+        opts = {"partition": partition, "n_modes": counts, "retained": retained}
+        if method == "partitioned":  # the paper's basis, as published (reduce refines)
+            opts["tol"] = 0.0
+        return opts
     if method == "craig_bampton":
         b = interface_dofs(model, partition)
         n_cb = np.union1d(b, retained).size

@@ -22,6 +22,7 @@ __all__ = [
     "choice",
     "mode_counts",
     "damping_ratios",
+    "reduce_options",
 ]
 
 
@@ -116,3 +117,50 @@ def damping_ratios(xi, n: int | None = None, name: str = "xi") -> float | np.nda
     if not np.all(np.isfinite(v)) or v.min(initial=0.0) < 0 or v.max(initial=0.0) >= 1:
         raise ModelError(f"{name}: damping ratios must be finite and lie in [0, 1), got {xi!r}")
     return v
+
+
+def reduce_options(options: dict, names: dict[str, str] | None = None) -> dict:
+    """Check the options of `partcb.reduce` that the CLI also takes; the one rule for both.
+
+    Only the keys present are checked (``None`` means "not given" where the option is
+    optional). ``tol`` is the certified relative eigenvalue error of the refinement, in
+    ``[0, 1)``: 0 (or None) is the paper's basis, not refined. ``max_steps >= 0``,
+    ``n_target >= 1``, ``subdomains >= 1``, ``fmax_hz > 0``, ``fmax_factor > 0``,
+    ``max_modes >= 0``, ``sturm`` a bool.
+
+    Parameters
+    ----------
+    options : dict
+        Option name (the Python keyword) -> value.
+    names : dict, optional
+        How messages name an option (the CLI passes its flags, ``{"tol": "--tol"}``);
+        default the Python keyword.
+
+    Returns
+    -------
+    dict
+        The options with ``tol`` a float (None -> 0.0) and counts as ints.
+
+    Raises
+    ------
+    ModelError
+        One line naming the first bad option and its value.
+    """
+    names = names or {}
+    out = dict(options)
+
+    def name(key: str) -> str:
+        return names.get(key, key)
+
+    if "tol" in out:
+        tol = out["tol"]
+        out["tol"] = 0.0 if tol is None else real(tol, name("tol"), lo=0.0, hi=1.0, hi_open=True)
+    for key, lo in (("max_steps", 0), ("n_target", 1), ("subdomains", 1), ("max_modes", 0)):
+        if out.get(key) is not None:
+            out[key] = integer(out[key], name(key), minimum=lo)
+    for key in ("fmax_hz", "fmax_factor"):
+        if out.get(key) is not None:
+            out[key] = real(out[key], name(key), lo=0.0, lo_open=True)
+    if "sturm" in out and not isinstance(out["sturm"], (bool, np.bool_)):
+        raise ModelError(f"{name('sturm')} must be True or False, got {out['sturm']!r}")
+    return out

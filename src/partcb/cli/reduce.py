@@ -7,7 +7,8 @@ import sys
 
 from ..errors import ModelError
 from ..linalg import SOLVER_NAMES
-from ..refine import DEFAULT_MAX_STEPS
+from ..methods import DEFAULT_FMAX_FACTOR, DEFAULT_MAX_STEPS, DEFAULT_SUBDOMAINS, DEFAULT_TOL
+from ..validate import reduce_options
 from .common import (
     Stages,
     check_out_dir,
@@ -24,6 +25,17 @@ __all__ = [
     "parse_modes",
     "parse_xi",
 ]
+
+#: The flags of the options `partcb.validate.reduce_options` checks, for its messages.
+FLAGS = {
+    "subdomains": "--subdomains",
+    "tol": "--tol",
+    "max_steps": "--max-steps",
+    "n_target": "--target-modes",
+    "fmax_hz": "--fmax-hz",
+    "fmax_factor": "--fmax-factor",
+    "max_modes": "--max-modes",
+}
 
 
 def parse_modes(text: str) -> int | list[int]:
@@ -102,7 +114,11 @@ def _reduce(p: argparse.ArgumentParser):
     )
     part = g.add_mutually_exclusive_group()
     part.add_argument(
-        "--subdomains", type=int, default=1, metavar="N", help="METIS subdomains (default 1)"
+        "--subdomains",
+        type=int,
+        default=DEFAULT_SUBDOMAINS,
+        metavar="N",
+        help=f"METIS subdomains (default {DEFAULT_SUBDOMAINS})",
     )
     part.add_argument("--partition", metavar="FILE", help="partition file (node/DOF -> subdomain)")
     g.add_argument("--seed", type=int, default=0, help="METIS seed (default 0)")
@@ -120,7 +136,11 @@ def _reduce(p: argparse.ArgumentParser):
         help="keep every fixed-interface mode below FACTOR x F Hz",
     )
     g.add_argument(
-        "--fmax-factor", type=float, default=None, metavar="FACTOR", help="(default 1.5)"
+        "--fmax-factor",
+        type=float,
+        default=None,
+        metavar="FACTOR",
+        help=f"(default {DEFAULT_FMAX_FACTOR:g})",
     )
     g.add_argument("--max-modes", type=int, metavar="N", help="cap on the total with --fmax-hz")
     g.add_argument(
@@ -148,11 +168,11 @@ def _reduce(p: argparse.ArgumentParser):
     r.add_argument(
         "--tol",
         type=float,
-        default=1e-6,
+        default=DEFAULT_TOL,
         metavar="TOL",
         help="refine the basis with the K_oo factor until every mode below the budget's "
-        "cut-off has a certified relative eigenvalue error <= TOL (default 1e-6; 0: the "
-        "paper's basis, not refined)",
+        f"cut-off has a certified relative eigenvalue error <= TOL (default {DEFAULT_TOL:g}; "
+        "0: the paper's basis, not refined)",
     )
     r.add_argument(
         "--max-steps", type=int, default=DEFAULT_MAX_STEPS, metavar="N",
@@ -197,8 +217,19 @@ def _reduce(p: argparse.ArgumentParser):
         if args.check:  # every output checked before any work
             args.check_out = args.check_out or os.path.splitext(args.out)[0] + "-check"
             check_out_dir(args.check_out, "--check-out")
-        if args.subdomains < 1:
-            raise ModelError(f"--subdomains must be at least 1, got {args.subdomains}")
+        # the library's one rule for the options it shares with the Python API
+        reduce_options(
+            {
+                "subdomains": args.subdomains,
+                "tol": args.tol,
+                "max_steps": args.max_steps,
+                "n_target": args.target_modes,
+                "fmax_hz": args.fmax_hz,
+                "fmax_factor": args.fmax_factor,
+                "max_modes": args.max_modes,
+            },
+            names=FLAGS,
+        )
         parse_xi(args.xi, 1)  # bad values fail before any work
         if args.modes is not None:
             parse_modes(args.modes)
@@ -206,18 +237,10 @@ def _reduce(p: argparse.ArgumentParser):
             raise ModelError("--max-modes goes with --fmax-hz")
         if args.fmax_factor is not None and args.fmax_hz is None:
             raise ModelError("--fmax-factor goes with --fmax-hz")
-        if args.fmax_hz is not None and not args.fmax_hz > 0:
-            raise ModelError(f"--fmax-hz must be positive, got {args.fmax_hz}")
         if args.jobs < 1:
             raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
-        if not (args.tol >= 0 and args.tol < 1):
-            raise ModelError(f"--tol must lie in [0, 1), got {args.tol}")
-        if args.max_steps < 0:
-            raise ModelError(f"--max-steps must be >= 0, got {args.max_steps}")
         if args.out_of_core is not None and not args.out_of_core > 0:
             raise ModelError(f"--out-of-core takes a positive MB budget, got {args.out_of_core}")
-        if args.target_modes is not None and args.target_modes < 1:
-            raise ModelError(f"--target-modes must be >= 1, got {args.target_modes}")
         stages = Stages(args, ["load", "partition", "reduce", "save"])
         try:
             model, rom, times, sturm = _reduce_run(args, stages)
@@ -297,7 +320,7 @@ def _reduce(p: argparse.ArgumentParser):
                 free_free="auto" if args.free_free else "error",
                 executor=ex,
                 progress=progress(args),
-                tol=args.tol or None,
+                tol=args.tol,
                 max_steps=args.max_steps,
                 n_target=args.target_modes,
                 sturm=args.sturm,

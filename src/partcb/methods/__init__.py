@@ -20,18 +20,38 @@ import numpy as np
 from ..errors import ModelError
 from ..linalg import SOLVER_NAMES
 from ..model import StructuralModel, parse_dofs
-from ..partition import Partition
+from ..partition import Partition, metis_partition
+from ..refine import DEFAULT_MAX_STEPS
 from ..rom import ROM, project
-from ..validate import choice, mode_counts
+from ..validate import choice, mode_counts, reduce_options
 from .balanced import balanced_model
-from .budget import budgeted_basis
+from .budget import DEFAULT_FMAX_FACTOR, budgeted_basis
 from .modal import modal_basis, modal_static_basis
 from .substructure import craig_bampton_basis, guyan_basis
 
-__all__ = ["Method", "METHODS", "METHOD_NAMES", "REFINED_TOL", "get_method", "reduce"]
+__all__ = [
+    "Method",
+    "METHODS",
+    "METHOD_NAMES",
+    "REFINED_TOL",
+    "DEFAULT_TOL",
+    "DEFAULT_SUBDOMAINS",
+    "DEFAULT_MAX_STEPS",
+    "DEFAULT_FMAX_FACTOR",
+    "get_method",
+    "reduce",
+]
+
+# The defaults of `reduce`, which ``partcb reduce`` shows and passes through: one set for
+# the Python API and the CLI (their validation is `partcb.validate.reduce_options`).
 
 #: Certified relative eigenvalue error of ``"partitioned_refined"`` unless ``tol=`` says.
 REFINED_TOL = 1e-6
+#: ``tol`` of the partitioned methods unless given (``tol=0``: the paper's basis, as
+#: published; ``partcb paper`` and `partcb.paper` use that).
+DEFAULT_TOL = REFINED_TOL
+#: Subdomains of the partition made (one METIS call) when ``partition=`` is not given.
+DEFAULT_SUBDOMAINS = 1
 
 
 @dataclass(frozen=True)
@@ -53,6 +73,9 @@ class Method:
         Needs subdomains.
     free_free : bool
         ``build`` takes ``free_free=`` (the handling of a singular ``K_oo``).
+    refines : bool
+        ``build`` takes the refinement options (``tol``, default `DEFAULT_TOL`;
+        ``max_steps``, ``n_target``, ``sturm``).
     """
 
     name: str
@@ -61,6 +84,7 @@ class Method:
     first_order: bool = False
     needs_partition: bool = False
     free_free: bool = False
+    refines: bool = False
 
 
 #: Every method, in the order reports list them.
@@ -71,6 +95,7 @@ METHODS: tuple[Method, ...] = (
         "partitioned Craig-Bampton (Liu & Onoda)",
         needs_partition=True,
         free_free=True,
+        refines=True,
     ),
     Method(
         "partitioned_refined",
@@ -78,6 +103,7 @@ METHODS: tuple[Method, ...] = (
         "partitioned, refined with the K_oo factor to a certified tolerance",
         needs_partition=True,
         free_free=True,
+        refines=True,
     ),
     Method("modal", modal_basis, "modal truncation (direct superposition)"),
     Method("modal_static", modal_static_basis, "modal truncation + static correction"),
@@ -103,6 +129,7 @@ def reduce(
     method: str = "partitioned",
     *,
     partition: Partition | None = None,
+    subdomains: int = DEFAULT_SUBDOMAINS,
     n_modes: Sequence[int] | int | None = None,
     retained: np.ndarray | None = None,
     solver: str = "auto",
@@ -119,8 +146,12 @@ def reduce(
     method : str
         A name in `METHOD_NAMES`: ``"partitioned"`` (the paper's method, Eq. 13) or a
         rival.
-    partition : Partition
-        Subdomains (partitioned and Craig-Bampton methods).
+    partition : Partition, optional
+        Subdomains (partitioned and Craig-Bampton methods). Default: a METIS partition
+        of the model into ``subdomains`` (as ``partcb reduce --subdomains``).
+    subdomains : int
+        Number of subdomains of the default partition (default `DEFAULT_SUBDOMAINS`, 1:
+        what ``partcb reduce`` does without ``--subdomains``).
     n_modes : int or sequence of int
         Modes kept. Partitioned method: one count per subdomain, or an int, the total
         spread over the subdomains by frequency (the globally lowest fixed-interface
@@ -141,8 +172,10 @@ def reduce(
     **options
         Method-specific options (partitioned: ``fmax_hz``, ``fmax_factor``,
         ``max_modes``, ``progress``; and the refinement, `partcb.refine`: ``tol``
-        (None: the paper's basis; ``"partitioned_refined"`` defaults to
-        `REFINED_TOL`), ``max_steps``, ``n_target``, ``refine_progress``).
+        (default `DEFAULT_TOL`, 1e-6, as the CLI; 0 or None: the paper's basis, not
+        refined), ``max_steps`` (default `DEFAULT_MAX_STEPS`), ``n_target``, ``sturm``,
+        ``refine_progress``). Checked by `partcb.validate.reduce_options`, the CLI's
+        rule too: ``tol`` in [0, 1), ``max_steps >= 0``, ``n_target >= 1``, ...
 
     Returns
     -------
@@ -162,8 +195,12 @@ def reduce(
     choice(free_free, "free_free", ("auto", "error"))
     if partition is not None and not isinstance(partition, Partition):
         raise ModelError(f"partition must be a Partition, got {type(partition).__name__}")
+    if m.refines:
+        options.setdefault("tol", DEFAULT_TOL)
+    options = reduce_options({**options, "subdomains": subdomains})
+    subdomains = options.pop("subdomains")
     if m.needs_partition and partition is None:
-        raise ModelError(f"the {m.name} method needs a partition")
+        partition = metis_partition(model, subdomains)  # as the CLI's --subdomains
     if m.free_free:
         options["free_free"] = free_free
     built = m.build(
