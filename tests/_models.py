@@ -14,13 +14,16 @@ def free_truss(
     width: float = 1.0,
     tip_mass: float = 0.0,
     copies: int = 1,
+    E: float = 1e7,
+    A: float = 1e-3,
+    rho: float = 2700.0,
 ):
     """A free-free space truss beam like the paper's: ``n_sec`` square sections, none clamped.
 
     Every section has 4 battens and 1 diagonal, every bay 4 longerons and 4 face
     diagonals (alternating), so the free structure is stiff: exactly six rigid-body
     modes. ``3 * 4 * n_sec`` DOF. ``copies`` places that many unconnected copies
-    side by side (6 rigid-body modes each).
+    side by side (6 rigid-body modes each). ``E, A, rho``: the members' properties.
     """
     square = np.array([[0.0, 0.0], [width, 0.0], [width, width], [0.0, width]])
     coords = np.array([[x, y, s * bay] for s in range(n_sec) for x, y in square])
@@ -46,9 +49,9 @@ def free_truss(
     return truss_model(
         coords,
         members,
-        E=1e7,
-        A=1e-3,
-        rho=2700.0,
+        E=E,
+        A=A,
+        rho=rho,
         point_masses=masses,
         clamped=(),
         name=f"free truss {n_sec} sections",

@@ -6,7 +6,7 @@ from _models import free_truss
 
 from partcb.cli import main
 from partcb.errors import FreeFreeError
-from partcb.linalg import dense_modes, eigen
+from partcb.linalg import RIGID_RTOL, dense_modes, eigen
 from partcb.methods.budget import budget_total
 from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
@@ -212,3 +212,47 @@ def test_shifted_solve_without_null_space_is_exact(truss):
     R = np.random.default_rng(1).standard_normal((o.size, 3))
     X = _solve_K_oo(F, K, M, np.zeros((o.size, 0)), -alpha, R)
     np.testing.assert_allclose(X, np.linalg.solve(K.toarray(), R), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("retained", [[], ["0:UX", "37:UZ"]])
+def test_rigid_modes_exact_in_a_steel_free_free_rom(retained):
+    """Issue 15 item 4: a stiff free-free structure's rigid-body modes are exactly rigid.
+
+    A steel truss (E = 2e11, rho = 7800, 5 cm bays): elastic omega^2 ~ 2e6 to 1.5e10, so
+    the rigid ones came out at -2.5e-7 .. 1.3e-7 and the state space's A had a real pole
+    at +5e-4 rad/s. Reference: the dense full model (its six zero eigenvalues' space and
+    its lowest elastic modes).
+    """
+    import partcb
+
+    model = free_truss(20, bay=0.05, width=0.05, E=2e11, A=1e-4, rho=7800.0)
+    lab = {s: i for i, s in enumerate(model.labels)}
+    if retained:  # inputs at two DOF that do not restrain the rigid-body motion
+        dofs = [lab[d] for d in retained]
+        B0 = np.zeros((model.n_dof, 2))
+        B0[dofs, [0, 1]] = 1.0
+        model = model.with_(B0=B0, S1=B0.T)
+    w_full, V_full = dense_modes(model.K.toarray(), model.M.toarray())
+    rigid_full = np.abs(w_full) <= RIGID_RTOL * w_full.max()
+    assert rigid_full.sum() == 6 and w_full[6] > 1e6  # the reference: 6 rigid, stiff
+    rom = partcb.reduce(model, partition=metis_partition(model, 8), n_modes=40)
+    w = rom.omega2
+    assert np.all(w[:6] == 0.0) and np.all(rom.freq_hz[:6] == 0.0)  # exactly rigid
+    assert w[6] > 1e6
+    # the rigid modes span the full model's rigid-body space, and K* annihilates them
+    X = rom.T @ rom.Phi[:, :6]
+    assert mac(V_full[:, :6], X, model.M).sum(axis=0).min() > 1 - 1e-9
+    Kr = rom.K_red @ rom.Phi[:, :6]
+    assert np.abs(Kr).max() <= 1e-12 * np.abs(rom.K_red).max()
+    # elastic modes still accurate (Rayleigh-Ritz upper bounds, refined to 1e-6)
+    el = slice(6, 12)
+    rel = (w[el] - w_full[el]) / w_full[el]
+    assert rel.min() > -1e-10 and rel.max() < 1e-6
+    # no pole of A in the right half-plane, undamped or damped: a double pole at 0 per
+    # rigid mode
+    if retained:
+        for xi in (0.0, 0.02):
+            A, *_ = rom.state_space(xi)
+            lam = np.linalg.eigvals(A)
+            assert lam.real.max() <= 1e-12 * np.sqrt(w.max()), (xi, lam.real.max())
+            assert np.sum(lam == 0) == 12

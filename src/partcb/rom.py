@@ -16,7 +16,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .errors import ModelError, SingularMatrixError, require
-from .linalg import check_semidefinite, fix_signs, pencil_scale
+from .linalg import check_semidefinite, fix_signs, is_rigid, pencil_scale
 from .model import StructuralModel
 from .validate import damping_ratios
 
@@ -312,6 +312,29 @@ class StateSpaceROM:
 ROM = ReducedModel | StateSpaceROM
 
 
+def _exact_rigid(
+    w: np.ndarray, Phi: np.ndarray, K_red: np.ndarray, M_red: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Rigid-body modes made exactly rigid: ``omega^2 = 0`` and ``K* phi = 0`` for them.
+
+    A rigid-body mode of a free structure comes out of the reduced eigen-solve at
+    round-off, ``|omega^2| ~ 1e-16 max omega^2``, of either sign; a negative one is a
+    real pole pair ``+-sqrt(|omega^2|)`` in the state space of Eq. (18), i.e. an unstable
+    one. The modes the one rigid-mode rule (`partcb.solvers.is_rigid`) marks get
+    ``omega^2 = 0`` exactly, and their part ``M* Phi_r diag(omega_r^2) Phi_r' M*`` (round-off)
+    is taken out of ``K*``, so that ``Phi' K* Phi = diag(omega^2)`` still holds and A gets
+    exact zero stiffness (a double pole at 0) for them.
+    """
+    rigid = is_rigid(w)
+    if not rigid.any() or rigid.all():
+        return w, K_red
+    MP = M_red @ Phi[:, rigid]
+    K_red = K_red - (MP * w[rigid]) @ MP.T
+    w = w.copy()
+    w[rigid] = 0.0
+    return w, 0.5 * (K_red + K_red.T)
+
+
 def project(
     model: StructuralModel, basis: Basis, *, method: str, keep_T: bool = True
 ) -> ReducedModel:
@@ -355,6 +378,7 @@ def project(
     # is a Rayleigh quotient of K, so a negative one proves K indefinite
     check_semidefinite(w, pencil_scale(model.K, model.M), "the reduced stiffness T'KT")
     Phi = fix_signs(Phi)
+    w, K_red = _exact_rigid(w, Phi, K_red, M_red)
     t2 = time.perf_counter()
     info = dict(basis.info)
     times = dict(info.get("times_s", {}))
