@@ -242,6 +242,9 @@ def test_sturm_passes_at_a_double_eigenvalue_two_chains(n_target):
     st = rom.info["certificate"]["sturm"]
     assert st["n_below"] == int(np.sum(w < st["sigma"]))  # the count itself is right
     assert st["passed"] and st["n_rom_below"] == st["n_below"] >= 6, st
+    from partcb.certify import sturm_rom
+
+    assert sturm_rom(model, rom, n_target).passed  # partcb check --sturm --k n_target
     # the per-index bounds are used (not the fallback) and hold for the true errors
     eb = np.asarray(rom.error_bound)
     err = (rom.omega2[:6] - w[:6]) / w[:6]
@@ -271,6 +274,7 @@ def test_sturm_at_forced_double_eigenvalues(seed, n, n_target, cut):
     st_ = rom.info["certificate"]["sturm"]
     assert st_["n_below"] == int(np.sum(w < st_["sigma"]))
     assert st_["passed"], st_
+    assert sturm_rom(model, rom, n_target).passed  # partcb check --sturm --k n_target
     # cut one exact eigenvector below the shift from the basis: now a mode IS missing
     cut = min(cut, st_["n_below"] - 1)
     phi = V[:, [cut]]

@@ -94,7 +94,8 @@ def test_memory_check_refuses_a_factorization_that_cannot_fit(lattice, monkeypat
 
 def test_reduced_model_matches_reference(lattice):
     part = metis_partition(lattice, 4)
-    kw = dict(partition=part, n_modes=40, retained=np.array(RETAIN))
+    # the paper's basis: the factorizations compared, not the refinement's amplification
+    kw = dict(partition=part, n_modes=40, retained=np.array(RETAIN), tol=0)
     rom = partcb.reduce(lattice, solver="mumps", **kw)
     ref = partcb.reduce(lattice, solver=REF, **kw)
     assert rom.info["solver"] == "mumps"

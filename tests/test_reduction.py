@@ -113,7 +113,7 @@ def test_rayleigh_ritz_upper_bounds_and_convergence(truss):
     w_full, _ = full_modes(pt.model)
     errs = []
     for n1, n2 in [(0, 0), (2, 4), (5, 10), (10, 20), (20, 40)]:
-        rom = reduce(pt.model, partition=part, n_modes=[n1, n2])
+        rom = reduce(pt.model, partition=part, n_modes=[n1, n2], tol=0)  # the paper's basis
         k = rom.n_r
         assert np.all(rom.omega2 >= w_full[:k] * (1 - 1e-12))  # Cauchy interlacing
         errs.append((rom.omega2[0] - w_full[0]) / w_full[0])
@@ -155,7 +155,7 @@ def test_static_response_reproduced_exactly(truss):
 
 def test_reduced_matrices_are_projections(truss):
     pt, part = truss
-    rom = reduce(pt.model, partition=part, n_modes=[4, 6])
+    rom = reduce(pt.model, partition=part, n_modes=[4, 6], tol=0)  # the paper's basis
     K, M = pt.model.K.toarray(), pt.model.M.toarray()
     assert np.allclose(rom.K_red, rom.T.T @ K @ rom.T, rtol=1e-13, atol=1e-9)
     assert np.allclose(rom.M_red, rom.T.T @ M @ rom.T, rtol=1e-13, atol=1e-12)
@@ -216,7 +216,7 @@ def test_consistent_mass_truss_theorem_and_bounds():
     T, T_lit = _theorem_vs_literal(model, part, [10, 20], pt.actuator_dofs)
     assert np.abs(T - T_lit).max() <= 1e-11 * np.abs(T_lit).max()
     w_full, _ = full_modes(model)
-    rom = reduce(model, partition=part, n_modes=[10, 20])
+    rom = reduce(model, partition=part, n_modes=[10, 20], tol=0)  # the paper's basis
     assert np.all(rom.omega2 >= w_full[:34] * (1 - 1e-12))
     assert np.max(np.abs(rom.omega2[:5] - w_full[:5]) / w_full[:5]) < 1e-2
     rom_all = reduce(model, partition=part, n_modes=[36, 44])

@@ -289,6 +289,13 @@ def refine_basis(
         buf[:, m : m + W.shape[1]] = W
         S = buf[:, : m + W.shape[1]]
         steps += 1
+    if steps == 0:
+        # certified (or invariant) on the basis as given: keep its columns. The lowest
+        # Ritz vectors less their Psi part span the same space, but can be far worse
+        # conditioned (with every mode kept, cond(T'MT) went from 5e5 to 3e13 and the top
+        # reduced eigenvalues lost 1e-4 of their accuracy)
+        ok = bound[:n_target] <= tol
+        return RefineResult(T, 0, history, bound, n_target, ok, int(S.shape[1]))
     Q = _modal_part(S, Y[:m], n_q, M_oo)
     n_space = int(S.shape[1])
     del S, buf
