@@ -320,7 +320,7 @@ def _exact_rigid(
     A rigid-body mode of a free structure comes out of the reduced eigen-solve at
     round-off, ``|omega^2| ~ 1e-16 max omega^2``, of either sign; a negative one is a
     real pole pair ``+-sqrt(|omega^2|)`` in the state space of Eq. (18), i.e. an unstable
-    one. The modes the one rigid-mode rule (`partcb.solvers.is_rigid`) marks get
+    one. The modes the one rigid-mode rule (`partcb.linalg.is_rigid`) marks get
     ``omega^2 = 0`` exactly, and their part ``M* Phi_r diag(omega_r^2) Phi_r' M*`` (round-off)
     is taken out of ``K*``, so that ``Phi' K* Phi = diag(omega^2)`` still holds and A gets
     exact zero stiffness (a double pole at 0) for them.
