@@ -284,3 +284,20 @@ def test_sturm_at_forced_double_eigenvalues(seed, n, n_target, cut):
                       method="cut")  # fmt: skip
     res = sturm_rom(model, rom_cut, st_["n_rom_below"])
     assert not res.passed and res.n_missing >= 1, res
+
+
+def test_sturm_count_is_consistent_with_the_certified_intervals():
+    """A reduced eigenvalue above the shift whose interval reaches below it is uncertain,
+    not missing: the count cannot tell, so it neither passes nor reports a missing mode."""
+    model = paper_truss().model
+    w, _ = _exact(model)
+    sigma = 0.5 * (w[5] + w[6])  # 6 exact modes below
+    theta = w[:10] * (1 + 1e-9)
+    theta[5] = 1.01 * sigma  # mode 6 poorly converged: above the shift ...
+    lower = w[:10] * (1 - 1e-9)  # ... but its certified interval holds lambda_6 < sigma
+    res = sturm_check(model.K, model.M, theta, sigma, lower=lower)
+    assert (res.n_below, res.n_rom_below, res.n_uncertain) == (6, 5, 1)
+    assert not res.passed and res.n_missing == 0 and "inconclusive" in res.summary()
+    lower[5] = 1.005 * sigma  # now its interval is above the shift: lambda_6 is missing
+    res = sturm_check(model.K, model.M, theta, sigma, lower=lower)
+    assert res.n_missing == 1 and "FAILED" in res.summary()
