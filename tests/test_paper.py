@@ -99,18 +99,19 @@ def test_paper_without_python_control_skips_rivals_with_a_notice(tmp_path, monke
 
 
 def test_readme_claims_table_matches_a_fresh_run(res):
-    # the README quotes this table: a change in the numbers must show up here
+    # the README and the paper page quote this table: a change in the numbers must show
     from pathlib import Path
 
     from partcb.paper import _markdown_table
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    root = Path(__file__).resolve().parents[1]
     table = _markdown_table(
         claims_table(res),
         ["figure", "claim", "ours", "verdict"],
         ["figure", "paper's claim", "partcb (reconstructed truss)", "verdict"],
     )
-    assert table in readme
+    for page in ("README.md", "docs/paper.md"):
+        assert table in (root / page).read_text(), f"{page}: the claims table is out of date"
 
 
 def test_refined_srm34_beyond_the_paper(res):
