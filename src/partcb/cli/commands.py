@@ -7,6 +7,7 @@ import argparse
 from ..errors import ModelError
 from ..linalg import SOLVER_NAMES
 from ..methods import METHOD_NAMES, get_method
+from ..methods.modal import DEFAULT_XI
 from ..validate import integer, real
 from .common import (
     check_out_dir,
@@ -163,7 +164,10 @@ def _compare(p: argparse.ArgumentParser):
     part.add_argument("--partition", metavar="FILE", help="partition file (node/DOF -> subdomain)")
     g.add_argument("--seed", type=int, default=0, help="METIS seed (default 0)")
     g.add_argument(
-        "--xi", type=float, default=0.005, help="modal damping of every mode (default 0.005)"
+        "--xi",
+        type=float,
+        default=DEFAULT_XI,
+        help=f"modal damping of every mode (default {DEFAULT_XI:g})",
     )
     g.add_argument("--k", type=int, default=10, help="lowest modes compared (default 10)")
     g.add_argument("--tf", type=float, metavar="S", help="response window [s]")
