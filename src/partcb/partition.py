@@ -7,6 +7,7 @@ the node graph of K (`metis_partition`), or read from a user's file
 
 from __future__ import annotations
 
+import logging
 import os
 import re
 from collections.abc import Sequence
@@ -16,6 +17,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from .model import ModelError, StructuralModel, parse_dofs
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "Partition",
@@ -225,6 +228,7 @@ def metis_partition(model: StructuralModel, n_subdomains: int, *, seed: int = 0)
             f"METIS left subdomain {int(np.flatnonzero(counts == 0)[0])} empty when splitting "
             f"{nv} nodes into {n_subdomains}; use fewer subdomains"
         )
+    _log.info("METIS: %d graph vertices into %d subdomains of %s", nv, n_subdomains, counts.tolist())
     return Partition(part[vertex], method="metis")
 
 

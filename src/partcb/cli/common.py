@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 
 from ..errors import ModelError
 
@@ -20,21 +22,76 @@ __all__ = [
     "cli_partition",
     "check_out_dir",
     "stage_line",
+    "log_to_stderr",
 ]
 
+
+_log = logging.getLogger("partcb.cli")
 
 # Subcommands register here: name -> (add-arguments function, run function).
 COMMANDS: dict[str, tuple[Callable, Callable]] = {}
 
 
 def command(name: str, help: str):
-    """Register a subcommand whose ``add(parser)`` defines its options."""
+    """Register a subcommand whose ``add(parser)`` defines its options.
+
+    Every subcommand also gets ``--verbose/-v`` (the library's log on stderr, `log_to_stderr`).
+    """
 
     def deco(add: Callable[[argparse.ArgumentParser], Callable[[argparse.Namespace], int]]):
-        COMMANDS[name] = (help, add)
+        def add_logged(p: argparse.ArgumentParser) -> Callable[[argparse.Namespace], int]:
+            run = add(p)
+            p.add_argument(
+                "--verbose",
+                "-v",
+                action="count",
+                default=0,
+                help="log what the library does on stderr (-vv: every factorization and "
+                "eigen-solve); --quiet wins",
+            )
+
+            def run_logged(args: argparse.Namespace) -> int:
+                with log_to_stderr(args.verbose, quiet=getattr(args, "quiet", False)):
+                    return run(args)
+
+            return run_logged
+
+        COMMANDS[name] = (help, add_logged)
         return add
 
     return deco
+
+
+@contextlib.contextmanager
+def log_to_stderr(verbosity: int, *, quiet: bool = False) -> Iterator[None]:
+    """Show the ``partcb.*`` loggers on stderr inside this context (progress bars kept whole).
+
+    Parameters
+    ----------
+    verbosity : int
+        0: nothing (the library logs at INFO and DEBUG only); 1: INFO (stages, partitions,
+        distributed factorizations); 2 or more: DEBUG (every factorization and eigen-solve).
+    quiet : bool
+        ``--quiet``: nothing, whatever ``verbosity`` says.
+    """
+    if quiet or verbosity <= 0:
+        yield
+        return
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
+    logger = logging.getLogger("partcb")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(name)s: %(message)s"))
+    level = logger.level
+    logger.setLevel(logging.INFO if verbosity == 1 else logging.DEBUG)
+    logger.addHandler(handler)
+    try:
+        # log lines go through tqdm.write, so a running bar is redrawn below them
+        with logging_redirect_tqdm(loggers=[logger]):
+            yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
 
 
 # -------------------------------------------------------------------------- reduce
@@ -128,6 +185,8 @@ def stage_line(args: argparse.Namespace):
         # like the progress bars: on a terminal, unless --quiet
         if not getattr(args, "quiet", False) and sys.stderr.isatty():
             print(f"[{time.perf_counter() - t0:5.1f} s] {text} ...", file=sys.stderr, flush=True)
+        else:  # not on a terminal: in the log, shown with --verbose
+            _log.info("[%5.1f s] %s", time.perf_counter() - t0, text)
 
     return stage
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import logging
 
 import numpy as np
 import scipy.linalg as sla
@@ -15,6 +16,8 @@ from .pardiso import load_mkl_rt
 from .spectrum import check_semidefinite, fix_signs, n_massive, pencil_scale
 
 __all__ = ["DENSE_EIG_MAX", "SINGLE_THREAD_MAX", "dense_modes", "lowest_modes"]
+
+_log = logging.getLogger(__name__)
 
 #: Below this size an eigen-problem is solved densely (LAPACK is faster and exact there).
 DENSE_EIG_MAX = 600
@@ -159,7 +162,9 @@ def lowest_modes(
         return np.zeros(0), np.zeros((n, 0))
     with _few_threads(n, solver if factor is None else factor.backend):
         if n <= DENSE_EIG_MAX or k >= n - 1:
+            _log.debug("lowest %d modes of %s (n = %d): dense", k, name, n)
             return dense_modes(K.toarray(), M.toarray(), k, name=name)
+        _log.debug("lowest %d modes of %s (n = %d): shift-invert Lanczos", k, name, n)
         if factor is None:
             factor = factorize(K - shift * M if shift else K, solver=solver, name=name)
         # ARPACK in shift-invert mode asks for one solve per iteration (matvec on one

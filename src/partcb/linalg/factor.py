@@ -6,6 +6,8 @@ Adding a back end: a module of this package defining ``BACKEND = Backend(...)``
 
 from __future__ import annotations
 
+import logging
+import time
 import warnings
 import weakref
 from typing import Literal
@@ -48,6 +50,8 @@ DISTRIBUTED_NAMES: tuple[str, ...] = tuple(b.name for b in REGISTRY if b.distrib
 
 #: What ``solver=`` / ``--solver`` accept.
 SOLVER_NAMES: tuple[str, ...] = ("auto", *BACKEND_NAMES, *DISTRIBUTED_NAMES)
+
+_log = logging.getLogger(__name__)
 
 #: Back ends installed in this environment, name -> builder.
 _BACKENDS: dict[str, Build] = {
@@ -111,9 +115,18 @@ class Factor:
         if self.n == 0:  # every DOF retained (T = I): nothing to factor
             self._solve, self._nnz = (lambda B: np.zeros_like(B, dtype=float)), 0
             return
+        t0 = time.perf_counter()
         self._solve, self._nnz, release = _BACKENDS[backend](A, name, definite, self.stats)
         if release is not None:
             weakref.finalize(self, release)
+        _log.debug(
+            "factorized %s (n = %d, %s%s) in %.3f s",
+            name,
+            self.n,
+            backend,
+            "" if definite else ", indefinite",
+            time.perf_counter() - t0,
+        )
 
     @property
     def factor_nnz(self) -> int:

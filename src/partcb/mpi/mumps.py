@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import atexit
 import importlib.util
+import logging
 import os
 import resource
 import socket
@@ -32,6 +33,8 @@ __all__ = [
     "worker_solve",
     "worker_free",
 ]
+
+_log = logging.getLogger(__name__)
 
 #: The fill-reducing ordering (``PARTCB_MUMPS_ORDERING``). ``"metis"`` (default): METIS
 #: nested dissection computed by pymetis on rank 0 and handed to MUMPS as its ordering
@@ -296,6 +299,18 @@ class MumpsFactor:
         #: the ordering used: "metis" (pymetis), else MUMPS's INFOG(7) as a name
         self.ordering = ordering if ordering == "metis" else _ORDERINGS.get(g(7), str(g(7)))
         self.ranks: list[dict] = reps or []
+        _log.info(
+            "MUMPS factorized %s (n = %d) on %d rank(s)%s: %s ordering %.1f s, analysis "
+            "%.1f s, factorization %.1f s",
+            name,
+            n,
+            comm.size,
+            " out of core" if out_of_core else "",
+            self.ordering,
+            self.t_ordering,
+            self.t_analysis,
+            self.t_factor,
+        )
 
     def _fail(self, phase: str, err: str):
         g1, g2 = self.ctx.get_infog(1), self.ctx.get_infog(2)
