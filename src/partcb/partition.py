@@ -228,7 +228,8 @@ def metis_partition(model: StructuralModel, n_subdomains: int, *, seed: int = 0)
             f"METIS left subdomain {int(np.flatnonzero(counts == 0)[0])} empty when splitting "
             f"{nv} nodes into {n_subdomains}; use fewer subdomains"
         )
-    _log.info("METIS: %d graph vertices into %d subdomains of %s", nv, n_subdomains, counts.tolist())
+    sizes = counts.tolist()
+    _log.info("METIS: %d graph vertices into %d subdomains of %s", nv, n_subdomains, sizes)
     return Partition(part[vertex], method="metis")
 
 
