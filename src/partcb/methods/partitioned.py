@@ -51,6 +51,7 @@ from ..linalg import (
     mass_shift,
     n_massive,
     out_of_core,
+    pencil_scale,
 )
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
@@ -250,7 +251,7 @@ def _looks_singular(F: Factor, K: sp.spmatrix, M: sp.spmatrix) -> bool:
             return True
         x /= nrm
     lam = float(x @ (K @ x))
-    return lam < 1e-12 * _diag_ratio_max(K, M)
+    return lam < 1e-12 * pencil_scale(K, M)
 
 
 def _solve_K_oo(F: Factor, K_oo, M_oo, Z: np.ndarray, shift: float, R: np.ndarray) -> np.ndarray:
@@ -405,7 +406,7 @@ def partitioned_basis(
         if sm.n_q:
             K_i, M_i = model.K[sm.o][:, sm.o], model.M[sm.o][:, sm.o]
             R_i = K_i @ sm.Phi
-            rigid = sm.omega2 <= 1e-8 * _diag_ratio_max(K_i, M_i)
+            rigid = sm.omega2 <= 1e-8 * pencil_scale(K_i, M_i)
             if rigid.any():  # floating subdomain: the limit direction (see Notes)
                 R_i[:, rigid] = M_i @ sm.Phi[:, rigid]
                 if Z.shape[1]:
@@ -552,15 +553,6 @@ def _certify(
         b["error_bound"] = b["linear_bound"]
     b["sturm"] = res.to_dict()
     return b
-
-
-def _diag_ratio_max(K: sp.spmatrix, M: sp.spmatrix) -> float:
-    # a cheap upper estimate of the largest eigenvalue of a lumped-mass pencil
-    dM = M.diagonal()
-    massive = dM > 0
-    if not massive.any():
-        return float(np.abs(K.diagonal()).max(initial=1.0))
-    return float(np.max(K.diagonal()[massive] / dM[massive]))
 
 
 def _check_subdomain_modes(
