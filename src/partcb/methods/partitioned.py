@@ -43,6 +43,7 @@ import scipy.sparse as sp
 from ..certify import Interior, ritz_bounds, ritz_residuals, sturm_check, sturm_shift
 from ..errors import FreeFreeError, IndefiniteError, ModelError, SingularMatrixError
 from ..linalg import (
+    RIGID_RTOL,
     Factor,
     check_semidefinite,
     factorize,
@@ -251,7 +252,7 @@ def _looks_singular(F: Factor, K: sp.spmatrix, M: sp.spmatrix) -> bool:
             return True
         x /= nrm
     lam = float(x @ (K @ x))
-    return lam < 1e-12 * pencil_scale(K, M)
+    return lam < RIGID_RTOL * pencil_scale(K, M)  # rigid by the one rule (or below)
 
 
 def _solve_K_oo(F: Factor, K_oo, M_oo, Z: np.ndarray, shift: float, R: np.ndarray) -> np.ndarray:
