@@ -47,6 +47,7 @@ from ..linalg import (
     Factor,
     check_semidefinite,
     factorize,
+    is_rigid,
     local_solver,
     lowest_modes,
     mass_shift,
@@ -226,7 +227,7 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
     k = min(7, n - 1)
     while True:
         w, V = lowest_modes(K_oo, M_oo, k, factor=F, shift=shift)
-        null = np.abs(w) < 1e-3 * alpha
+        null = is_rigid(w, pencil_scale(K_oo, M_oo))
         if not null.all() or k >= n - 1:
             break
         if k >= MAX_NULL:  # asking for more would end in a dense solve of all of K_oo
@@ -407,7 +408,7 @@ def partitioned_basis(
         if sm.n_q:
             K_i, M_i = model.K[sm.o][:, sm.o], model.M[sm.o][:, sm.o]
             R_i = K_i @ sm.Phi
-            rigid = sm.omega2 <= 1e-8 * pencil_scale(K_i, M_i)
+            rigid = is_rigid(sm.omega2, pencil_scale(K_i, M_i))
             if rigid.any():  # floating subdomain: the limit direction (see Notes)
                 R_i[:, rigid] = M_i @ sm.Phi[:, rigid]
                 if Z.shape[1]:
