@@ -188,6 +188,25 @@ def test_lowest_modes_sparse_path_matches_dense_eigh(solver):
     assert np.abs(res).max() < 1e-8 * np.abs(model.K @ V).max()
 
 
+def test_auto_shift_takes_the_mass_shift_only_for_a_singular_K():
+    # the one "singular, so shift by the mass" rule: a free lattice (six rigid-body
+    # modes) on the sparse path, against dense eigh; a clamped one is not shifted
+    free = lattice_truss(20, 4, 3, clamped=False)
+    assert free.n_dof > linalg.DENSE_EIG_MAX
+    _, shift = linalg.factor_with_mass_shift(free.K, free.M, solver="splu")
+    assert shift == -linalg.mass_shift(free.K, free.M) < 0
+    clamped = lattice_truss(20, 4, 3)
+    assert linalg.factor_with_mass_shift(clamped.K, clamped.M, solver="splu")[1] == 0.0
+    w, V = lowest_modes(free.K, free.M, 14, solver="splu", shift="auto")
+    w_ref = sla.eigh(free.K.toarray(), free.M.toarray(), eigvals_only=True)[:14]
+    scale = linalg.pencil_scale(free.K, free.M)
+    zero = linalg.is_rigid(w_ref, scale)
+    assert zero.sum() >= 6 and not zero.all()  # rigid-body modes (and mechanisms)
+    np.testing.assert_array_equal(linalg.is_rigid(w, scale), zero)
+    np.testing.assert_allclose(w[~zero], w_ref[~zero], rtol=1e-9)
+    np.testing.assert_allclose(V.T @ (free.M @ V), np.eye(14), atol=1e-9)
+
+
 @pytest.mark.parametrize("solver", ALL)
 def test_indefinite_factorization_solves_K_minus_w2_M(solver):
     from partcb.truss import lattice_truss

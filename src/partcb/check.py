@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import SingularMatrixError
 from .linalg import is_rigid, lowest_modes, mass_shift
 from .model import ModelError, StructuralModel, collocated_outputs
 from .response import ModalSystem, frf_full, frf_modal, mac
@@ -344,12 +343,10 @@ def check_rom(
             f"full eigen-solve skipped: {model.n_dof} DOF > {FULL_EIG_MAX} (FULL_EIG_MAX)"
         )
     elif full and k:
-        shift = -mass_shift(model.K, model.M) if rigid.any() else 0.0
-        try:
-            w_full, Phi_full = lowest_modes(model.K, model.M, k, solver=solver, shift=shift)
-        except SingularMatrixError:
-            shift = -mass_shift(model.K, model.M)
-            w_full, Phi_full = lowest_modes(model.K, model.M, k, solver=solver, shift=shift)
+        # rigid modes in the ROM: K is singular, shift at once (a factor of singular K
+        # may swallow the zero pivot and not fail); else the mass-shift retry if it is
+        shift = -mass_shift(model.K, model.M) if rigid.any() else "auto"
+        w_full, Phi_full = lowest_modes(model.K, model.M, k, solver=solver, shift=shift)
     elif not full:
         notices.append("full eigen-solve not asked for (full=False)")
 

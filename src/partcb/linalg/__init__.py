@@ -19,14 +19,21 @@ singular or indefinite matrix, which the free-free detection of
 
 The rooms: `backend` (what a back end is: the `Backend` record and its `Build`
 protocol), one module per back end (`superlu`, `pardiso`, `cholmod`, `mumps`), `factor`
-(the registry, `Factor`, `factorize`), `eigen` (`lowest_modes`, `dense_modes`),
+(the registry, `Factor`, `factorize`), `eigen` (`lowest_modes`, `dense_modes`, the mass-shift retry
+`factor_with_mass_shift`),
 `spectrum` (rigid-body rule, spectrum scale, mass shift, signs) and `inertia`. Code
 outside this package imports from ``partcb.linalg`` itself, never a back-end module.
 """
 
 from ..errors import SingularMatrixError
 from .backend import Backend, Build, out_of_core
-from .eigen import DENSE_EIG_MAX, dense_modes, lowest_modes
+from .eigen import (
+    DENSE_EIG_MAX,
+    dense_modes,
+    factor_with_mass_shift,
+    looks_singular,
+    lowest_modes,
+)
 from .factor import (
     DISTRIBUTED_NAMES,
     SOLVER_NAMES,
@@ -56,6 +63,8 @@ __all__ = [
     "available_solvers",
     "is_available",
     "lowest_modes",
+    "factor_with_mass_shift",
+    "looks_singular",
     "dense_modes",
     "n_massive",
     "pencil_scale",

@@ -4,18 +4,33 @@ from __future__ import annotations
 
 import contextlib
 import logging
+from typing import Literal
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..errors import ModelError, SingularMatrixError
+from ..errors import IndefiniteError, ModelError, SingularMatrixError
 from .factor import Factor, Solver, factorize, is_available
 from .pardiso import load_mkl_rt
-from .spectrum import check_semidefinite, fix_signs, n_massive, pencil_scale
+from .spectrum import (
+    RIGID_RTOL,
+    check_semidefinite,
+    fix_signs,
+    mass_shift,
+    n_massive,
+    pencil_scale,
+)
 
-__all__ = ["DENSE_EIG_MAX", "SINGLE_THREAD_MAX", "dense_modes", "lowest_modes"]
+__all__ = [
+    "DENSE_EIG_MAX",
+    "SINGLE_THREAD_MAX",
+    "dense_modes",
+    "factor_with_mass_shift",
+    "looks_singular",
+    "lowest_modes",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -115,6 +130,80 @@ def dense_modes(K: np.ndarray, M: np.ndarray, k: int | None = None, name: str = 
     return w, fix_signs(V)
 
 
+def looks_singular(F: Factor, K: sp.spmatrix, M: sp.spmatrix) -> bool:
+    """Whether the factor ``F`` of ``K`` hides a (near-)null vector of ``(K, M)``.
+
+    Two steps of inverse iteration: a null vector dominates at once if ``K`` is singular
+    even when the factorization swallowed the zero pivot as round-off. Singular means a
+    Rayleigh quotient rigid by the one rule (below ``RIGID_RTOL * pencil_scale``).
+    """
+    if K.shape[0] == 0:
+        return False
+    x = np.ones(K.shape[0]) + np.linspace(0, 1, K.shape[0])
+    for _ in range(2):
+        x = F.solve(M @ x)
+        nrm = np.sqrt(x @ (M @ x))
+        if not np.isfinite(nrm) or nrm == 0:
+            return True
+        x /= nrm
+    lam = float(x @ (K @ x))
+    return lam < RIGID_RTOL * pencil_scale(K, M)  # rigid by the one rule (or below)
+
+
+def factor_with_mass_shift(
+    K: sp.spmatrix,
+    M: sp.spmatrix,
+    *,
+    solver: Solver = "auto",
+    shift: float | Literal["auto"] = "auto",
+    name: str = "K",
+    probe: bool = False,
+) -> tuple[Factor, float]:
+    """A factor of ``K - shift M``; ``shift="auto"``: of ``K``, or mass-shifted if singular.
+
+    The one "singular, so shift by the mass and retry" rule: a singular positive
+    semi-definite ``K`` (free-free structure, floating subdomain) is factored as
+    ``K + alpha M`` with ``alpha = mass_shift(K, M)``, i.e. ``shift = -alpha``.
+
+    Parameters
+    ----------
+    K, M : sparse matrix
+        Symmetric pencil.
+    solver : str
+        Factorization back end.
+    shift : float or "auto"
+        A given shift, or ``"auto"``.
+    name : str
+        Name of ``K`` in error messages (the shifted one is ``name + " + alpha M"``).
+    probe : bool
+        With ``"auto"``, also test a factor of ``K`` that succeeded by `looks_singular`.
+
+    Returns
+    -------
+    factor : Factor
+        Of ``K - shift M``.
+    shift : float
+        The shift used (0.0 or ``-alpha`` with ``"auto"``).
+
+    Raises
+    ------
+    SingularMatrixError
+        If ``K - shift M`` does not factor (``"auto"``: even after the mass shift).
+    """
+    if shift != "auto":
+        return factorize(K - shift * M if shift else K, solver=solver, name=name), float(shift)
+    try:
+        F = factorize(K, solver=solver, name=name)
+        if not (probe and looks_singular(F, K, M)):
+            return F, 0.0
+    except IndefiniteError:
+        raise  # indefinite, not singular: no shift helps
+    except SingularMatrixError:
+        pass
+    alpha = mass_shift(K, M)
+    return factorize(K + alpha * M, solver=solver, name=f"{name} + alpha M"), -alpha
+
+
 def lowest_modes(
     K: sp.spmatrix,
     M: sp.spmatrix,
@@ -122,7 +211,7 @@ def lowest_modes(
     *,
     factor: Factor | None = None,
     solver: Solver = "auto",
-    shift: float = 0.0,
+    shift: float | Literal["auto"] = 0.0,
     name: str = "K",
 ):
     """Lowest ``k`` eigenpairs of ``K phi = omega^2 M phi`` (Eq. 5 and Eq. 15 style).
@@ -137,8 +226,10 @@ def lowest_modes(
         A factorization of ``K - shift*M`` to reuse.
     solver : str
         Back end used if ``factor`` is not given.
-    shift : float
-        Spectral shift (use a negative one for singular ``K``).
+    shift : float or "auto"
+        Spectral shift (a negative one for singular ``K``); ``"auto"``: none, or the
+        mass shift of `factor_with_mass_shift` if ``K`` is singular (with ``factor``
+        given, ``"auto"`` means 0).
     name : str
         Name of ``K`` in error messages.
 
@@ -166,7 +257,9 @@ def lowest_modes(
             return dense_modes(K.toarray(), M.toarray(), k, name=name)
         _log.debug("lowest %d modes of %s (n = %d): shift-invert Lanczos", k, name, n)
         if factor is None:
-            factor = factorize(K - shift * M if shift else K, solver=solver, name=name)
+            factor, shift = factor_with_mass_shift(K, M, solver=solver, shift=shift, name=name)
+        elif shift == "auto":
+            shift = 0.0
         # ARPACK in shift-invert mode asks for one solve per iteration (matvec on one
         # vector): that is inherent to Lanczos; about 2k + 20 solves are needed, so the
         # factorization, not the solves, dominates for subdomain-sized problems.

@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import ModelError, SingularMatrixError
-from ..linalg import dense_modes, factorize, lowest_modes, mass_shift
+from ..linalg import dense_modes, factorize, lowest_modes
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
 from ..rom import Basis, modal_state_space
@@ -47,11 +47,7 @@ def check_total(n_modes, name: str, n_max: int) -> int:
 
 def _modes(model: StructuralModel, n: int, solver: str):
     """Lowest ``n`` modes of the complete model; a mass shift if K is singular."""
-    try:
-        return lowest_modes(model.K, model.M, n, solver=solver, name="K")
-    except SingularMatrixError:
-        shift = -mass_shift(model.K, model.M)
-        return lowest_modes(model.K, model.M, n, solver=solver, shift=shift, name="K")
+    return lowest_modes(model.K, model.M, n, solver=solver, shift="auto", name="K")
 
 
 def modal_basis(

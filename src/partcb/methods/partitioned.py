@@ -43,9 +43,9 @@ import scipy.sparse as sp
 from ..certify import Interior, ritz_bounds, ritz_residuals, sturm_check, sturm_shift
 from ..errors import FreeFreeError, IndefiniteError, ModelError, SingularMatrixError
 from ..linalg import (
-    RIGID_RTOL,
     Factor,
     check_semidefinite,
+    factor_with_mass_shift,
     factorize,
     is_rigid,
     local_solver,
@@ -119,15 +119,8 @@ def subdomain_eig(K_i: sp.spmatrix, M_i: sp.spmatrix, n_q: int, solver: str, shi
     """
     solver = local_solver(solver)
     with out_of_core(None):
-        try:
-            return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name=SUB_NAME)
-        except IndefiniteError:
-            raise  # indefinite, not floating: no shift helps
-        except SingularMatrixError:
-            if shift < 0:
-                raise
-        # a floating subdomain (k_i^o singular although K_oo is not): shift below zero
-        shift = -mass_shift(K_i, M_i)
+        # a floating subdomain (k_i^o singular although K_oo is not) takes the mass shift
+        shift = shift or "auto"
         return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name=SUB_NAME)
 
 
@@ -198,23 +191,17 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
     ``K_oo - shift M_oo``.
     """
     try:
-        F = factorize(K_oo, solver=solver, name="K_oo")
-        if not _looks_singular(F, K_oo, M_oo):
-            return F, np.zeros((K_oo.shape[0], 0)), 0.0
-    except SingularMatrixError:
-        pass
-    alpha = mass_shift(K_oo, M_oo)
-    shift = -alpha
-    try:
         # singular (free-free) K_oo is positive definite once shifted; indefinite is not
-        F = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
+        F, shift = factor_with_mass_shift(K_oo, M_oo, solver=solver, name="K_oo", probe=True)
     except SingularMatrixError:
         raise IndefiniteError(
             "K is not positive semi-definite: K_oo (K without the retained DOF) stays "
-            f"singular or indefinite after a mass shift alpha = {alpha:.3g}; a stiffness "
-            "matrix has no negative eigenvalue: check the element stiffnesses, their signs "
-            "and the constraints"
+            f"singular or indefinite after a mass shift alpha = {mass_shift(K_oo, M_oo):.3g}; "
+            "a stiffness matrix has no negative eigenvalue: check the element stiffnesses, "
+            "their signs and the constraints"
         ) from None
+    if shift == 0.0:
+        return F, np.zeros((K_oo.shape[0], 0)), 0.0
     if free_free == "error":
         raise FreeFreeError(
             "K_oo (K without the retained DOF) is singular: the retained DOF do not restrain "
@@ -238,22 +225,6 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
         k = min(2 * k, n - 1, MAX_NULL + 1)
     Z = V[:, null]
     return F, Z, shift
-
-
-def _looks_singular(F: Factor, K: sp.spmatrix, M: sp.spmatrix) -> bool:
-    # Two steps of inverse iteration: a (near-)null vector dominates at once if K is
-    # singular even when the factorization swallowed the zero pivot as round-off.
-    if K.shape[0] == 0:
-        return False
-    x = np.ones(K.shape[0]) + np.linspace(0, 1, K.shape[0])
-    for _ in range(2):
-        x = F.solve(M @ x)
-        nrm = np.sqrt(x @ (M @ x))
-        if not np.isfinite(nrm) or nrm == 0:
-            return True
-        x /= nrm
-    lam = float(x @ (K @ x))
-    return lam < RIGID_RTOL * pencil_scale(K, M)  # rigid by the one rule (or below)
 
 
 def _solve_K_oo(F: Factor, K_oo, M_oo, Z: np.ndarray, shift: float, R: np.ndarray) -> np.ndarray:
