@@ -167,8 +167,15 @@ def test_auto_prefers_pardiso_then_cholmod(monkeypatch):
     fake = dict.fromkeys(("splu", "cholmod"), factor._BACKENDS["splu"])
     monkeypatch.setattr(factor, "_BACKENDS", fake)
     assert available_solvers() == ["cholmod", "splu"]
+    # the one "auto" rule: the fastest installed; for an indefinite matrix (the inertia
+    # of a Sturm count) the fastest that factors one itself, so never CHOLMOD
+    assert linalg.resolve_solver("auto") == "cholmod"
+    assert linalg.resolve_solver("auto", definite=False) == "splu"
     fake["pardiso"] = factor._BACKENDS["splu"]
     assert available_solvers() == ["pardiso", "cholmod", "splu"]
+    assert linalg.resolve_solver("auto") == linalg.resolve_solver("auto", definite=False)
+    assert linalg.resolve_solver("auto") == "pardiso"
+    assert linalg.resolve_solver("splu") == "splu"
 
 
 def test_unknown_solver_is_an_error():

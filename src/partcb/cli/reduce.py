@@ -256,7 +256,7 @@ def _reduce(p: argparse.ArgumentParser):
 
         from ..check import default_io
         from ..io import save_rom
-        from ..linalg import DISTRIBUTED_NAMES, available_solvers, out_of_core
+        from ..linalg import DISTRIBUTED_NAMES, out_of_core, resolve_solver
         from ..methods import reduce
         from ..methods.budget import format_budget
         from ..model import retained_dofs
@@ -303,7 +303,7 @@ def _reduce(p: argparse.ArgumentParser):
             }
         else:
             budget_kw = {"n_modes": parse_modes(args.modes)}
-        solver = available_solvers()[0] if args.solver == "auto" else args.solver
+        solver = resolve_solver(args.solver)
         ranks = f" on {launcher_size()} MPI rank(s)" if solver in DISTRIBUTED_NAMES else ""
         say(
             args,

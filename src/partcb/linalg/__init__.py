@@ -12,7 +12,8 @@ subdomain blocks):
   by ``"auto"`` (it needs the launcher), and used for ``K_oo`` and other global matrices
   only: the many small subdomain factorizations stay on a local back end.
 
-``"auto"`` takes the first available of the local three in that order. Every back end
+``"auto"`` takes the first available of the local three in that order (`resolve_solver`, the
+one rule; for an indefinite matrix the first that factors one itself). Every back end
 solves a block of right-hand sides in one call and raises `SingularMatrixError` on a
 singular or indefinite matrix, which the free-free detection of
 `partcb.methods.partitioned` relies on.
@@ -42,6 +43,7 @@ from .factor import (
     factorize,
     is_available,
     local_solver,
+    resolve_solver,
 )
 from .inertia import inertia
 from .spectrum import (
@@ -78,5 +80,6 @@ __all__ = [
     "RIGID_RTOL",
     "DENSE_EIG_MAX",
     "local_solver",
+    "resolve_solver",
     "out_of_core",
 ]

@@ -120,6 +120,9 @@ class Backend:
         How to install them (in the message when it is asked for but missing).
     distributed : bool
         Its factor is spread over MPI ranks: chosen by name only, never by ``"auto"``.
+    indefinite : bool
+        It factors a symmetric indefinite matrix itself (``definite=False``) rather than
+        handing it to another back end: what ``"auto"`` takes for an indefinite one.
     """
 
     name: str
@@ -127,6 +130,7 @@ class Backend:
     requires: tuple[str, ...] = ()
     install: str = ""
     distributed: bool = False
+    indefinite: bool = True
 
 
 def installed(module: str) -> bool:

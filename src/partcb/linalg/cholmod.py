@@ -36,5 +36,9 @@ def build(A: sp.spmatrix, name: str, definite: bool = True, stats: dict | None =
 
 
 BACKEND = Backend(
-    "cholmod", build, requires=("sksparse",), install="pip install 'scikit-sparse<0.5'"
+    "cholmod",
+    build,
+    requires=("sksparse",),
+    install="pip install 'scikit-sparse<0.5'",
+    indefinite=False,
 )

@@ -12,7 +12,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import IndefiniteError, ModelError, SingularMatrixError
-from .factor import Factor, Solver, factorize, is_available
+from .factor import Factor, Solver, factorize, is_available, resolve_solver
 from .pardiso import load_mkl_rt
 from .spectrum import (
     RIGID_RTOL,
@@ -52,7 +52,7 @@ def _few_threads(n: int, solver: str):
         from threadpoolctl import threadpool_limits
     except ImportError:  # pragma: no cover - threadpoolctl is optional
         return contextlib.nullcontext()
-    if solver in ("auto", "pardiso") and is_available("pardiso"):
+    if resolve_solver(solver) == "pardiso" and is_available("pardiso"):
         load_mkl_rt()  # threadpoolctl can only limit libraries already loaded
     return threadpool_limits(limits=1)
 

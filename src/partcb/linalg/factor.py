@@ -26,6 +26,7 @@ __all__ = [
     "available_solvers",
     "is_available",
     "local_solver",
+    "resolve_solver",
     "REGISTRY",
     "BACKEND_NAMES",
     "DISTRIBUTED_NAMES",
@@ -174,6 +175,20 @@ def available_solvers() -> list[str]:
     return [s for s in BACKEND_NAMES if s in _BACKENDS]
 
 
+def resolve_solver(solver: str, *, definite: bool = True) -> str:
+    """The back end ``solver`` stands for: the one rule of ``"auto"``.
+
+    ``"auto"`` is the first installed local back end, fastest first (`available_solvers`:
+    pardiso, cholmod, splu); for an indefinite matrix (``definite=False``) the first of
+    them that factors one itself (pardiso, splu: CHOLMOD hands it to SuperLU). Any other
+    name is returned as it is (`factorize` checks it).
+    """
+    if solver != "auto":
+        return solver
+    indefinite = {b.name for b in REGISTRY if b.indefinite}
+    return next(s for s in available_solvers() if definite or s in indefinite)
+
+
 def factorize(
     A: sp.spmatrix, solver: Solver = "auto", name: str = "A", *, definite: bool = True
 ) -> Factor:
@@ -200,8 +215,7 @@ def factorize(
     SingularMatrixError
         If ``A`` is singular or indefinite.
     """
-    if solver == "auto":
-        solver = available_solvers()[0]  # type: ignore[assignment]
+    solver = resolve_solver(solver)  # type: ignore[assignment]
     if solver not in BACKEND_NAMES + DISTRIBUTED_NAMES:
         raise ModelError(f"unknown solver {solver!r}; choose from {', '.join(SOLVER_NAMES)}")
     install = {b.name: b.install for b in REGISTRY}

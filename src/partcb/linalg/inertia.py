@@ -8,7 +8,7 @@ import scipy.sparse as sp
 
 from ..errors import PartcbError
 from . import eigen
-from .factor import Factor, Solver, is_available
+from .factor import Factor, Solver, is_available, resolve_solver
 
 __all__ = ["inertia"]
 
@@ -45,8 +45,7 @@ def inertia(A: sp.spmatrix, solver: Solver = "auto", name: str = "A") -> tuple[i
         tol = 1e-13 * max(float(np.abs(ev).max()), 1e-300)
         n_zero, n_neg = int(np.sum(np.abs(ev) <= tol)), int(np.sum(ev < -tol))
         return n - n_zero - n_neg, n_neg, n_zero, "dense"
-    if solver == "auto":
-        solver = "pardiso" if is_available("pardiso") else "splu"
+    solver = resolve_solver(solver, definite=False)
     tried = []
     for backend in dict.fromkeys([solver if is_available(solver) else "splu", "splu"]):
         f = Factor(A, name=name, backend=backend, definite=False)
