@@ -421,3 +421,24 @@ def test_large_model_reference_matches_the_dense_one():
     assert step <= 3 * e["step"] and step < 0.05
     imp = float(np.abs(big.y_impulse - exact.y_impulse).max() / np.abs(exact.y_impulse).max())
     assert imp <= 3 * e["impulse"]
+
+
+def test_compare_takes_a_method_size_rule_from_its_record(monkeypatch):
+    # compare knows no method by name: a new Method record with its own size rule runs
+    # in compare as it is (here modal truncation keeping half the size)
+    import partcb.methods as methods
+    from partcb.compare import method_options
+    from partcb.methods.modal import modal_basis
+
+    def half(size, model, **_):
+        return {"n_modes": size // 2} if size >= 2 else "needs size >= 2"
+
+    toy = methods.Method("half_modal", modal_basis, "modal truncation at half size", half)
+    monkeypatch.setattr(methods, "METHODS", (*methods.METHODS, toy))
+    model = lattice_truss(4, 2, 2)
+    model = model.with_(B0=sp.csr_matrix(([1.0], ([model.n_dof - 1], [0])), (model.n_dof, 1)))
+    ret = retained_dofs(model)
+    assert method_options("half_modal", 8, model, partition=None, retained=ret) == {"n_modes": 4}
+    assert method_options("half_modal", 1, model, partition=None, retained=ret) == "needs size >= 2"
+    rom = reduce(model, "half_modal", n_modes=4)
+    np.testing.assert_allclose(rom.omega2, reduce(model, "modal", n_modes=4).omega2, rtol=1e-12)

@@ -42,10 +42,7 @@ from .io.common import jsonable
 from .linalg import factorize
 from .lqg import LQG_ERRORS, LQGWeights, closed_loop_check, failed_loop, full_lqg_cost
 from .methods import METHOD_NAMES, get_method, reduce
-from .methods.balanced import BALANCED_MAX_DOF
-from .methods.budget import budget_total
 from .methods.modal import DEFAULT_XI
-from .methods.substructure import interface_dofs
 from .metrics import (
     Reference,
     check_xi,
@@ -117,11 +114,6 @@ def paper_split(n_r: int, n_s: int = 4) -> list[int] | None:
     return [n1, n_r - n_s - n1]
 
 
-def _by_frequency(model, partition, retained, total: int, solver: str) -> list[int]:
-    """Per-subdomain counts keeping the ``total`` lowest fixed-interface modes overall."""
-    return list(budget_total(model, partition, retained, total, solver=solver).n_modes)
-
-
 def method_options(
     method: str,
     size: int,
@@ -142,51 +134,22 @@ def method_options(
 
     Notes
     -----
-    Sizes in DOF: modal and modal_static keep ``size`` vectors; Guyan exists only at
-    ``size = n_s``; the partitioned method keeps the ``n_s`` retained DOF and
-    ``size - n_s`` modes split by ``split`` (default: the lowest fixed-interface
-    modes over all subdomains, `partcb.methods.budget.budget_total`); Craig-Bampton keeps
-    the interface and retained DOF and ``size - n_interface - n_s`` modes chosen the
-    same lowest-first way; balanced truncation keeps ``2 size`` states.
+    Sizes in DOF; each method's rule is its ``Method.size_options``
+    (`partcb.methods.sizes`): modal and modal_static keep ``size`` vectors; Guyan exists
+    only at ``size = n_s``; the partitioned method keeps the ``n_s`` retained DOF and
+    ``size - n_s`` modes split by ``split`` (default: the lowest fixed-interface modes
+    over all subdomains, `partcb.methods.budget.budget_total`); Craig-Bampton keeps the
+    interface and retained DOF and ``size - n_interface - n_s`` modes chosen the same
+    lowest-first way; balanced truncation keeps ``2 size`` states.
     """
-    N, n_s = model.n_dof, retained.size
-    if size > N:
-        return f"size {size} > N = {N}"
-    if method == "modal":
-        return {"n_modes": size}
-    if method == "modal_static":
-        p = model.n_inputs or n_s
-        return {"n_modes": size} if size >= p else f"needs size >= {p} (static vectors)"
-    if method == "guyan":
-        return {"retained": retained} if size == n_s else f"only at size = {n_s} (retained DOF)"
-    if method == "balanced":
-        if N > BALANCED_MAX_DOF:
-            return f"balanced truncation runs up to N = {BALANCED_MAX_DOF}"
-        return {"n_modes": size}
-    if partition is None:
+    m = get_method(method)
+    if size > model.n_dof:
+        return f"size {size} > N = {model.n_dof}"
+    if m.needs_partition and partition is None:
         return "needs a partition"
-    if method in ("partitioned", "partitioned_refined"):
-        if size < n_s:
-            return f"needs size >= {n_s} (retained DOF)"
-        counts = split(size) if split is not None else None
-        if counts is None:
-            counts = _by_frequency(model, partition, retained, size - n_s, solver)
-        opts = {"partition": partition, "n_modes": counts, "retained": retained}
-        if method == "partitioned":  # the paper's basis, as published (reduce refines)
-            opts["tol"] = 0.0
-        return opts
-    if method == "craig_bampton":
-        b = interface_dofs(model, partition)
-        n_cb = np.union1d(b, retained).size
-        if size < n_cb:
-            return f"needs size >= {n_cb} (interface + retained DOF)"
-        s_cb = np.union1d(b, retained).astype(np.int64)
-        try:
-            counts = _by_frequency(model, partition, s_cb, size - n_cb, solver)
-        except ModelError as exc:
-            return str(exc)
-        return {"partition": partition, "n_modes": counts, "retained": retained}
-    raise ModelError(f"unknown method {method!r}; known: {', '.join(METHODS)}")
+    return m.size_options(
+        size, model, partition=partition, retained=retained, split=split, solver=solver
+    )
 
 
 def _timed_reduce(model, method, xi, solver, options) -> tuple[ROM, float, float]:
@@ -288,8 +251,6 @@ def compare_model(
     """
     import scipy.sparse as sp
 
-    if "balanced" in methods:  # load python-control before any timing
-        require("control", "control", "balanced truncation")
     factorize(sp.identity(2, format="csr"), solver=solver)  # load the back end before timing
 
     settings = settings or CompareSettings()
@@ -306,6 +267,9 @@ def compare_model(
     for m in methods:
         if m not in METHODS:
             raise ModelError(f"unknown method {m!r}; known: {', '.join(METHODS)}")
+    for m in map(get_method, methods):  # load optional packages before any timing
+        if m.requires:
+            require(m.requires, m.requires, m.title)
     ref = reference(
         model,
         xi=settings.xi,

@@ -27,6 +27,16 @@ from ..validate import choice, mode_counts, reduce_options
 from .balanced import balanced_model
 from .budget import DEFAULT_FMAX_FACTOR, budgeted_basis
 from .modal import modal_basis, modal_static_basis
+from .sizes import (
+    SizeRule,
+    balanced_size,
+    craig_bampton_size,
+    guyan_size,
+    modal_size,
+    modal_static_size,
+    paper_partitioned_size,
+    partitioned_size,
+)
 from .substructure import craig_bampton_basis, guyan_basis
 
 __all__ = [
@@ -67,6 +77,9 @@ class Method:
         returning a `partcb.rom.Basis` or, if ``first_order``, a finished ROM.
     title : str
         One line for reports.
+    size_options : SizeRule
+        Its options at a reduced size of ``size`` DOF, or why it has none
+        (`partcb.methods.sizes`; what ``partcb compare`` asks of it).
     first_order : bool
         No second-order basis (balanced truncation).
     needs_partition : bool
@@ -76,15 +89,19 @@ class Method:
     refines : bool
         ``build`` takes the refinement options (``tol``, default `DEFAULT_TOL`;
         ``max_steps``, ``n_target``, ``sturm``).
+    requires : str, optional
+        An optional package it needs (loaded by `partcb.compare` before any timing).
     """
 
     name: str
     build: Callable
     title: str
+    size_options: SizeRule
     first_order: bool = False
     needs_partition: bool = False
     free_free: bool = False
     refines: bool = False
+    requires: str | None = None
 
 
 #: Every method, in the order reports list them.
@@ -93,6 +110,7 @@ METHODS: tuple[Method, ...] = (
         "partitioned",
         budgeted_basis,
         "partitioned Craig-Bampton (Liu & Onoda)",
+        paper_partitioned_size,
         needs_partition=True,
         free_free=True,
         refines=True,
@@ -101,15 +119,34 @@ METHODS: tuple[Method, ...] = (
         "partitioned_refined",
         functools.partial(budgeted_basis, tol=REFINED_TOL),
         "partitioned, refined with the K_oo factor to a certified tolerance",
+        partitioned_size,
         needs_partition=True,
         free_free=True,
         refines=True,
     ),
-    Method("modal", modal_basis, "modal truncation (direct superposition)"),
-    Method("modal_static", modal_static_basis, "modal truncation + static correction"),
-    Method("guyan", guyan_basis, "Guyan condensation"),
-    Method("craig_bampton", craig_bampton_basis, "classic Craig-Bampton", needs_partition=True),
-    Method("balanced", balanced_model, "balanced truncation", first_order=True),
+    Method("modal", modal_basis, "modal truncation (direct superposition)", modal_size),
+    Method(
+        "modal_static",
+        modal_static_basis,
+        "modal truncation + static correction",
+        modal_static_size,
+    ),
+    Method("guyan", guyan_basis, "Guyan condensation", guyan_size),
+    Method(
+        "craig_bampton",
+        craig_bampton_basis,
+        "classic Craig-Bampton",
+        craig_bampton_size,
+        needs_partition=True,
+    ),
+    Method(
+        "balanced",
+        balanced_model,
+        "balanced truncation",
+        balanced_size,
+        first_order=True,
+        requires="control",
+    ),
 )
 
 #: Their names, in the same order.
