@@ -95,6 +95,19 @@ def test_unconverged_is_reported(truss):
     assert info["uncertified_modes"] and min(info["uncertified_modes"]) >= 1
 
 
+def test_refine_progress_is_called_once_per_step_with_the_largest_bound(truss):
+    # the step callback is refine_progress (``progress`` is a loop wrapper in partcb),
+    # called for the unrefined basis (step 0) and after each step
+    pt, part, _, _ = truss
+    seen = []
+    b = partitioned_basis(
+        pt.model, part, [10, 20], tol=1e-14, max_steps=2, refine_progress=lambda *a: seen.append(a)
+    )
+    info = b.info["refine"]
+    assert [s for s, _ in seen] == list(range(info["steps"] + 1)) and info["steps"] == 2
+    assert seen[-1][1] == pytest.approx(info["history"][-1], rel=0)
+
+
 @pytest.mark.parametrize("consistent", [False, True])
 def test_random_models_converge(consistent):
     model = random_model(80, seed=3, consistent_mass=consistent, n_in=3)

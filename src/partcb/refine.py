@@ -160,7 +160,7 @@ def refine_basis(
     max_steps: int = DEFAULT_MAX_STEPS,
     block: int | None = None,
     max_dim: int | None = None,
-    progress: Callable[[int, float], None] | None = None,
+    refine_progress: Callable[[int, float], None] | None = None,
     blocks: tuple[sp.spmatrix, sp.spmatrix] | None = None,
     overwrite_T: bool = False,
 ) -> RefineResult:
@@ -197,8 +197,8 @@ def refine_basis(
         Most vectors the accumulated space holds (default ``4 len(q_cols) + 32``; never
         fewer than ``len(q_cols)`` plus one block): beyond, it is restarted from its
         lowest Ritz vectors (thick restart), so the memory stays at a few times that of T.
-    progress : callable, optional
-        Called as ``progress(step, largest_bound)`` after each step.
+    refine_progress : callable, optional
+        Called as ``refine_progress(step, largest_bound)`` after each step.
     blocks : (K_oo, M_oo), optional
         The build's interior blocks of K and M, if it holds them (else they are sliced
         again: two more copies of the matrices).
@@ -258,8 +258,8 @@ def refine_basis(
         bound = b["error_bound"]
         worst = float(bound[:n_target].max())
         history.append(worst)
-        if progress is not None:
-            progress(steps, worst)
+        if refine_progress is not None:
+            refine_progress(steps, worst)
         if worst <= tol or steps >= max_steps:
             break
         # lock what is certified: expand only the kept Ritz vectors still above tol

@@ -562,7 +562,7 @@ def budgeted_basis(
         n_target=n_target,
         sturm=sturm,
         cutoff_omega2=None if budget.cutoff_hz is None else (2 * np.pi * budget.cutoff_hz) ** 2,
-        progress=refine_progress,
+        refine_progress=refine_progress,
     )
     info = dict(basis.info, budget=budget.to_dict())
     info["times_s"] = {"budget": t_budget, **basis.info.get("times_s", {})}

@@ -274,7 +274,7 @@ def partitioned_basis(
     cutoff_omega2: float | None = None,
     certify: bool = True,
     sturm: bool = False,
-    progress: Callable[[int, float], None] | None = None,
+    refine_progress: Callable[[int, float], None] | None = None,
 ) -> Basis:
     """The basis ``T`` of the paper's theorem, Eq. (13), for any placement of retained DOF.
 
@@ -319,8 +319,9 @@ def partitioned_basis(
         Also prove by a Sturm count (LDL' inertia of ``K - sigma M``, one more sparse
         factorization of the full size) that no exact mode is missing below the target
         modes; their bounds are then rigorous per index (``info["certificate"]["sturm"]``).
-    progress : callable, optional
-        ``progress(step, largest_bound)`` after each refinement step.
+    refine_progress : callable, optional
+        ``refine_progress(step, largest_bound)`` after each refinement step (in partcb
+        ``progress`` always names a wrapper of a loop, tqdm-like, as in `budgeted_basis`).
 
     Returns
     -------
@@ -454,7 +455,7 @@ def partitioned_basis(
                 n_target=n_target,
                 cutoff=cutoff_omega2,
                 max_steps=max_steps,
-                progress=progress,
+                refine_progress=refine_progress,
                 blocks=(K_oo, M_oo),
                 overwrite_T=True,  # the unrefined T is not used again
             )
