@@ -1,12 +1,14 @@
 """Free-free structures (issue 3, item 4): singular K, singular K_oo, floating subdomains."""
 
+import warnings
+
 import numpy as np
 import pytest
 from _models import free_truss
 
 from partcb.cli import main
 from partcb.errors import FreeFreeError
-from partcb.linalg import RIGID_RTOL, dense_modes, eigen
+from partcb.linalg import RIGID_RTOL, dense_modes, eigen, pencil_scale
 from partcb.methods.budget import budget_total
 from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
@@ -256,3 +258,27 @@ def test_rigid_modes_exact_in_a_steel_free_free_rom(retained):
             lam = np.linalg.eigvals(A)
             assert lam.real.max() <= 1e-12 * np.sqrt(w.max()), (xi, lam.real.max())
             assert np.sum(lam == 0) == 12
+
+
+def test_a_k_oo_mode_far_below_the_mass_shift_goes_into_the_null_space():
+    # two free truss copies joined by one axial spring 1e-9 of the largest K_jj, 3-2-1
+    # retained on copy A: K_oo has six zero modes and one at 2.7e-11 of its scale, far
+    # below the mass shift. The refinement of the shifted solve cannot resolve that one
+    # (it contracts by alpha / (w + alpha) per step), so it must join the null space:
+    # with the rigid-mode rule in its place the solve for T stopped at residual 1.0
+    import scipy.sparse as sp
+
+    m = free_truss(10, copies=2)
+    n, a, b = m.n_dof, m.n_dof // 2 - 1, m.n_dof - 1
+    ks = 1e-9 * float(m.K.diagonal().max())
+    spring = sp.csr_matrix(([ks, ks, -ks, -ks], ([a, b, a, b], [a, b, b, a])), (n, n))
+    model = m.with_(K=m.K + spring)
+    ret = np.array([0, 1, 2, 4, 5, 7])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)  # "shifted solve ... stopped"
+        basis = partitioned_basis(model, metis_partition(model, 2), [6, 6], retained=ret)
+    assert basis.info["n_rigid_null"] == 7
+    rom = project(model, basis, method="partitioned")
+    w = dense_modes(model.K.toarray(), model.M.toarray(), 12)[0]
+    scale = pencil_scale(model.K, model.M)
+    np.testing.assert_allclose(rom.omega2[:12], w, rtol=1e-2, atol=1e-12 * scale)

@@ -47,7 +47,6 @@ from ..linalg import (
     check_semidefinite,
     factor_with_mass_shift,
     factorize,
-    is_rigid,
     local_solver,
     lowest_modes,
     mass_shift,
@@ -73,6 +72,20 @@ __all__ = [
 
 #: Most zero-energy modes of K_oo searched for (6 per floating piece); more means mechanisms.
 MAX_NULL = 64
+
+#: A mode of K_oo below this fraction of the mass shift ``alpha`` goes into the null space
+#: ``Z`` (solved by inertia relief). Not the rigid-mode rule (`partcb.linalg.is_rigid`):
+#: the shifted solve refines by ``alpha / (w + alpha)`` per step, so a mode far below the
+#: shift is one the refinement cannot resolve, whatever the spectrum's scale. (With the
+#: rigid-mode rule instead, a K_oo mode at 2.7e-11 of the scale left the 240-DOF solve
+#: for T stopped at relative residual 1.0.)
+NULL_SHIFT_RTOL = 1e-3
+
+#: A subdomain mode below this fraction of its spectrum's scale loads ``T`` by the
+#: floating limit direction ``M_i phi`` (parallel to ``K_i phi`` for an eigenvector):
+#: not the rigid-mode rule, but where ``K_i phi`` (size ``w2``) is mostly the round-off
+#: of the product (``eps * scale``), i.e. has lost more than half its digits.
+FLOATING_RTOL = 1e-8
 
 #: How error messages name a subdomain's interior block.
 SUB_NAME = "k_i^o (a subdomain's block of K)"
@@ -214,7 +227,7 @@ def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
     k = min(7, n - 1)
     while True:
         w, V = lowest_modes(K_oo, M_oo, k, factor=F, shift=shift)
-        null = is_rigid(w, pencil_scale(K_oo, M_oo))
+        null = np.abs(w) < NULL_SHIFT_RTOL * -shift
         if not null.all() or k >= n - 1:
             break
         if k >= MAX_NULL:  # asking for more would end in a dense solve of all of K_oo
@@ -380,7 +393,7 @@ def partitioned_basis(
         if sm.n_q:
             K_i, M_i = model.K[sm.o][:, sm.o], model.M[sm.o][:, sm.o]
             R_i = K_i @ sm.Phi
-            rigid = is_rigid(sm.omega2, pencil_scale(K_i, M_i))
+            rigid = sm.omega2 <= FLOATING_RTOL * pencil_scale(K_i, M_i)
             if rigid.any():  # floating subdomain: the limit direction (see Notes)
                 R_i[:, rigid] = M_i @ sm.Phi[:, rigid]
                 if Z.shape[1]:
