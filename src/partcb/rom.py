@@ -245,6 +245,25 @@ class ReducedModel:
         control = require("control", "control", "to_control()")
         return control.ss(*self.state_space(xi))
 
+    def frf_bound(
+        self,
+        model: StructuralModel,
+        omega: np.ndarray,
+        *,
+        xi: float | None = None,
+        rayleigh: tuple[float, float] | None = None,
+        solver: str = "auto",
+    ):
+        """Certified bound of the FRF error of every input-output pair.
+
+        ``|G_ij(w) - G_r,ij(w)|`` against the full ``model`` at the angular frequencies
+        ``omega``: `partcb.frfbound.frf_error_bound` (its parameters; returns an
+        `partcb.frfbound.FRFBound`).
+        """
+        from .frfbound import frf_error_bound  # the bound builds on this module's data
+
+        return frf_error_bound(model, self, omega, xi=xi, rayleigh=rayleigh, solver=solver)
+
     def expand(self, eta: np.ndarray) -> np.ndarray:
         """Physical displacements ``D = T eta``."""
         if self.T is None:

@@ -1,0 +1,594 @@
+"""A certified bound on the frequency-response error of a reduced model.
+
+For a Galerkin ROM (basis ``T``, Ritz vectors ``X = T Phi*``) of the full model
+``A(w) u = B0 f``, ``A(w) = K - w^2 M + i w C_tot``, ``y = (S1 + i w S2) u``, the error
+of every input-output pair is bounded at any frequency by the primal-dual estimate::
+
+    |G_ij - G_r,ij| <= rho(w) ||r_d,i||_{K^-1} ||r_p,j||_{K^-1} + w |z_i|' B |y_j|
+
+(`frf_error_bound`; ``docs/evidence.md`` has the derivation). Here
+
+- ``r_p,j`` is the residual of the ROM's solution ``X y_j`` of input ``j``, ``r_d,i`` the
+  residual of its solution ``X z_i`` of the dual problem (load: output row ``i``);
+- ``rho(w) = max_j lambda_j / |d_j(w)|`` over the exact spectrum, ``d_j`` the damped modal
+  denominator: computed from certified spectral information (the Ritz intervals and a
+  Sturm count, `partcb.certify`) and, over all ``w``, at most ``1 / (2 xi sqrt(1 - xi^2))``;
+- the last term, and a part of each residual, come from partcb's damping rule: the ROM's
+  modal damping ``xi`` acts on the ROM's modes, the full model's on the exact modes; the
+  difference is bounded by the Ritz residuals of the ROM's modes (quadratically).
+
+The residual norms cost one block solve with ``K`` (``p + q + N_r`` columns), after which
+every frequency costs ``O(N_r (p + q) m)`` small dense work. The full model's damping must
+be diagonal in its modes: modal damping ``xi`` on every mode, Rayleigh ``C = a M + b K``,
+or both; for any other C no certified bound is available (`CertificateError`). Balanced
+truncation gets its classic a-priori bound, twice the sum of the discarded Hankel singular
+values (an H-infinity bound of the error of every pair).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .certify import Interior, SturmResult, ritz_bounds, ritz_residuals, sturm_check, sturm_shift
+from .errors import CertificateError, ModelError, SingularMatrixError
+from .solvers import factorize
+
+__all__ = [
+    "FRFBound",
+    "ResidualData",
+    "Spectrum",
+    "frf_error_bound",
+    "residual_data",
+    "rayleigh_coefficients",
+    "rho_global",
+]
+
+EPS = np.finfo(float).eps
+#: Relative round-off of the solves and of the residual blocks (per column, in the K-norm
+#: of the unprojected column); the measured round-off of the paper truss is ~1e-15.
+ROUNDOFF = 64 * EPS
+#: Largest relative misfit ``||C - a M - b K|| / ||C||`` accepted as Rayleigh damping.
+RAYLEIGH_RTOL = 1e-10
+
+
+def rho_global(xi_min: float) -> float:
+    """``sup_{w, lambda} lambda / |lambda - w^2 + 2 i xi w sqrt(lambda)|`` for ``xi >= xi_min``.
+
+    ``1 / (2 xi sqrt(1 - xi^2))`` below ``xi = 1/sqrt(2)``, 1 above; infinite without damping.
+    """
+    if not xi_min > 0:
+        return np.inf
+    if xi_min >= 1 / np.sqrt(2):
+        return 1.0
+    return 1.0 / (2 * xi_min * np.sqrt(1 - xi_min**2))
+
+
+def rayleigh_coefficients(
+    C: sp.spmatrix, K: sp.spmatrix, M: sp.spmatrix, rtol: float = RAYLEIGH_RTOL
+) -> tuple[float, float] | None:
+    """``(a, b)`` with ``C = a M + b K`` to ``rtol``, or None if C is not of that form.
+
+    A least-squares fit on the union of the three sparsity patterns.
+    """
+    C, K, M = (sp.csr_matrix(A) for A in (C, K, M))
+    pattern = abs(C) + abs(K) + abs(M)
+    pattern = pattern.tocoo()
+    rows, cols = pattern.row, pattern.col
+
+    def vals(A):
+        return np.asarray(A[rows, cols]).ravel()
+
+    c, k, m = vals(C), vals(K), vals(M)
+    sk, sm = max(np.abs(k).max(initial=0), 1e-300), max(np.abs(m).max(initial=0), 1e-300)
+    coef, *_ = np.linalg.lstsq(np.column_stack([m / sm, k / sk]), c, rcond=None)
+    a, b = coef[0] / sm, coef[1] / sk
+    misfit = np.abs(c - a * m - b * k).max(initial=0.0)
+    if misfit > rtol * max(np.abs(c).max(initial=0.0), 1e-300) or a < 0 or b < 0:
+        return None
+    return float(a), float(b)
+
+
+@dataclass(frozen=True)
+class Spectrum:
+    """What is proved of the exact eigenvalues: where ``rho(w)`` may be taken.
+
+    Attributes
+    ----------
+    lower, upper : ndarray, shape (n,)
+        ``lambda_j`` in ``[lower_j, upper_j]`` for ``j < n`` (Ritz values above, certified
+        lower bounds below).
+    sigma : float or None
+        ``lambda_{n+1} >= sigma`` (a passed Sturm count); None: nothing is proved, so
+        ``rho`` is the global bound at every frequency.
+    lambda_min : float
+        A lower bound of the lowest exact eigenvalue (0 if none is proved).
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    sigma: float | None
+    lambda_min: float
+
+
+@dataclass(frozen=True, eq=False)
+class ResidualData:
+    """Everything a bound needs of one ROM, after its one block solve (`residual_data`).
+
+    Attributes
+    ----------
+    theta : ndarray, shape (N_r,)
+        ROM eigenvalues.
+    g : ndarray, shape (N_r, p)
+        Modal input ``Phi*' T' B0``.
+    c1, c2 : ndarray, shape (q, N_r)
+        Modal outputs ``S1 X``, ``S2 X``.
+    xi, a, b : float
+        Modal damping ratio and Rayleigh coefficients of ``C = a M + b K``.
+    L_B, L_1, L_2, L_M : ndarray, shape (m, p), (m, q), (m, q), (m, N_r)
+        Square-root factors of the K-Gram of the residual blocks: the residual of a ROM
+        solution has ``||r||_{K^-1} = ||L_B f + L_1 s1 + L_2 s2 + L_M v||`` with the
+        coefficients of `FRFBound`'s derivation.
+    fl_B, fl_1, fl_2, fl_M : ndarray
+        Round-off floors of those columns (added with the coefficients' magnitudes).
+    e : ndarray, shape (N_r,)
+        ``||K x_k - theta_k M x_k||_{K^-1}`` of every ROM mode.
+    e_m : ndarray, shape (N_r,)
+        ``||K^-1 (K x_k - theta_k M x_k)||_M`` of every ROM mode.
+    spectrum : Spectrum
+    sturm : dict or None
+        The Sturm count that proved `spectrum` (`SturmResult.to_dict`).
+    """
+
+    theta: np.ndarray
+    g: np.ndarray
+    c1: np.ndarray
+    c2: np.ndarray
+    xi: float
+    a: float
+    b: float
+    L_B: np.ndarray
+    L_1: np.ndarray
+    L_2: np.ndarray
+    L_M: np.ndarray
+    fl_B: np.ndarray
+    fl_1: np.ndarray
+    fl_2: np.ndarray
+    fl_M: np.ndarray
+    e: np.ndarray
+    e_m: np.ndarray
+    spectrum: Spectrum
+    sturm: dict | None
+
+    @property
+    def xi_min(self) -> float:
+        """A lower bound of the damping ratio of every exact mode."""
+        lam = max(self.spectrum.lambda_min, 0.0)
+        a, b = self.a, self.b
+        if a > 0 and b > 0:  # min over w >= w_1 of a / (2w) + b w / 2
+            w_star = np.sqrt(a / b)
+            w1 = np.sqrt(lam)
+            extra = np.sqrt(a * b) if w_star >= w1 else a / (2 * w1) + b * w1 / 2
+        else:
+            extra = b * np.sqrt(lam) / 2  # a > 0 alone gives no floor (a / 2w -> 0)
+        return float(self.xi + extra)
+
+    def damping(self, w: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """Viscous coefficient ``c(lambda) = 2 xi sqrt(lambda) + a + b lambda`` (increasing)."""
+        lam = np.clip(lam, 0, None)
+        return 2 * self.xi * np.sqrt(lam) + self.a + self.b * lam + 0 * w
+
+    def rho(self, omega: np.ndarray) -> np.ndarray:
+        """Certified ``max_j lambda_j / |d_j(w)|`` over the exact spectrum at each ``w``."""
+        w = np.asarray(omega, dtype=float)
+        g = rho_global(self.xi_min)
+        sp_ = self.spectrum
+        if sp_.sigma is None:
+            return np.full(w.shape, g)
+        w2 = w[:, None] ** 2
+        lo, hi = sp_.lower[None, :], sp_.upper[None, :]
+        # lambda in [lo, hi]: lambda <= hi, |d|^2 >= dist(w^2, [lo, hi])^2 + w^2 c(lo)^2
+        dist = np.maximum(np.maximum(lo - w2, w2 - hi), 0.0)
+        den = np.sqrt(dist**2 + w2 * self.damping(0.0, lo) ** 2)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r_int = np.where(den > 0, hi / den, np.inf).max(axis=1, initial=0.0)
+            # lambda >= sigma > w^2: lambda / |lambda - w^2| is largest at sigma
+            s = sp_.sigma
+            r_tail = np.where(w**2 < s, s / (s - w**2), np.inf)
+        return np.minimum(np.maximum(r_int, r_tail), g)
+
+
+@dataclass(frozen=True, eq=False)
+class FRFBound:
+    """A certified bound of ``|G_ij(w) - G_r,ij(w)|`` (`frf_error_bound`).
+
+    Attributes
+    ----------
+    omega : ndarray, shape (n_w,)
+        Angular frequencies [rad/s].
+    bound : ndarray, shape (n_w, q, p)
+        Certified bound of the error of every input-output pair, floor included.
+    g_r : ndarray, shape (n_w, q, p), complex
+        The ROM's frequency response (the damping of the bound).
+    floor : ndarray, shape (n_w, q, p)
+        The round-off part of ``bound``.
+    rho : ndarray, shape (n_w,)
+        The spectral factor ``max_j lambda_j / |d_j(w)|`` (nan for balanced truncation).
+    rho_global : float
+        Its bound over all ``w >= 0``.
+    xi : float
+        Modal damping ratio of every mode.
+    rayleigh : (float, float) or None
+        ``(a, b)`` of ``C = a M + b K``.
+    damping : str
+        What damping the bound assumes, in words.
+    kind : str
+        ``"primal-dual"`` (Galerkin ROMs) or ``"hankel"`` (balanced truncation).
+    sturm : dict or None
+        The Sturm count behind ``rho`` (None: ``rho`` is the global bound).
+    """
+
+    omega: np.ndarray
+    bound: np.ndarray
+    g_r: np.ndarray
+    floor: np.ndarray
+    rho: np.ndarray
+    rho_global: float
+    xi: float
+    rayleigh: tuple[float, float] | None
+    damping: str
+    kind: str
+    sturm: dict | None = None
+
+    @property
+    def max_bound(self) -> np.ndarray:
+        """Largest bound over the input-output pairs at each frequency."""
+        return self.bound.reshape(self.omega.size, -1).max(axis=1)
+
+    @property
+    def g_max(self) -> np.ndarray:
+        """Largest ``|G_r,ij|`` at each frequency."""
+        return np.abs(self.g_r).reshape(self.omega.size, -1).max(axis=1)
+
+    @property
+    def hinf(self) -> float:
+        """``max_w ||bound(w)||_F`` over the samples: a bound of ``sigma_max(G - G_r)`` there."""
+        return float(np.sqrt((self.bound**2).sum(axis=(1, 2))).max(initial=0.0))
+
+    def to_dict(self) -> dict:
+        """The ``frf_bound`` record of ``check.json``."""
+        return {
+            "omega": self.omega.tolist(),
+            "bound": self.max_bound.tolist(),
+            "g_max": self.g_max.tolist(),
+            "xi": self.xi,
+            "rayleigh": None if self.rayleigh is None else list(self.rayleigh),
+            "damping": self.damping,
+            "kind": self.kind,
+            "rho_global": None if not np.isfinite(self.rho_global) else self.rho_global,
+            "hinf_band": self.hinf,
+            "sturm": self.sturm,
+        }
+
+
+def _damping_of(model, rom, xi, rayleigh) -> tuple[float, float, float]:
+    """``(xi, a, b)`` the bound may assume, or a `CertificateError` saying why not."""
+    xi = rom.xi if xi is None else xi
+    xi_arr = np.asarray(xi, dtype=float)
+    if xi_arr.ndim and np.unique(xi_arr).size > 1:
+        raise CertificateError(
+            "xi: per-mode damping ratios apply to the ROM's modes, not the full model's; "
+            "no certified FRF bound is available (give one ratio for every mode)"
+        )
+    xi = float(xi_arr.ravel()[0]) if xi_arr.size else 0.0
+    if not 0 <= xi < 1:
+        raise ModelError(f"xi must lie in [0, 1), got {xi}")
+    if model.C is None:
+        if rayleigh is not None and any(rayleigh):
+            raise ModelError("rayleigh=(a, b) was given, but the model has no C")
+        return xi, 0.0, 0.0
+    if getattr(rom, "C_red", None) is None:
+        raise ModelError("the model has a C but the ROM has none: it was made from another model")
+    fit = rayleigh_coefficients(model.C, model.K, model.M)
+    if rayleigh is not None:
+        a, b = (float(v) for v in rayleigh)
+        ok = fit is not None and np.allclose(fit, (a, b), rtol=1e-8, atol=0)
+        if not ok:
+            raise CertificateError(
+                f"the model's C is not a M + b K with (a, b) = ({a:g}, {b:g}): no certified "
+                "FRF bound is available for this damping"
+            )
+    elif fit is None:
+        raise CertificateError(
+            "the model's C is neither Rayleigh (a M + b K, a, b >= 0) nor absent: its modes "
+            "are not the undamped ones, so no certified FRF bound is available"
+        )
+    else:
+        a, b = fit
+    return xi, a, b
+
+
+def _spectrum(
+    model, theta, X, interior, MX, V, solver, rom_info
+) -> tuple[Spectrum, dict | None, np.ndarray]:
+    """Certified eigenvalue intervals, proved complete by a Sturm count where it passes."""
+    rr = ritz_residuals(theta, X, interior, MX=MX, V=V)
+    first = ritz_bounds(theta, X, interior, residuals=rr)
+    n_r = theta.size
+    tries = []
+    old = (rom_info or {}).get("certificate", {}).get("sturm")
+    if old is not None and old.get("passed"):
+        tries.append(SturmResult.from_dict(old))
+    for n in dict.fromkeys([n_r - 1, n_r // 2, 1]):
+        if n >= 1:
+            tries.append(n)
+    for t in tries:
+        if isinstance(t, SturmResult):
+            res = t
+        else:
+            sigma = sturm_shift(theta, first["lower"], t)
+            try:
+                res = sturm_check(model.K, model.M, theta, sigma, solver=solver)
+            except (CertificateError, SingularMatrixError):
+                continue
+        if res.passed and res.n_below >= 1:
+            n = res.n_below
+            b = ritz_bounds(theta, X, interior, residuals=rr, proved=(n, res.sigma))
+            lower = np.maximum(b["lower"][:n], 0.0)
+            spec = Spectrum(lower, theta[:n].copy(), float(res.sigma), float(lower[0]))
+            return spec, res.to_dict(), rr.G
+    return Spectrum(np.zeros(0), np.zeros(0), None, 0.0), None, rr.G
+
+
+def residual_data(
+    model, rom, *, xi: float | None = None, rayleigh=None, solver: str = "auto"
+) -> ResidualData:
+    """The one block solve behind `frf_error_bound` (and the closed-loop certificate).
+
+    Parameters
+    ----------
+    model : StructuralModel
+        The full model, with the B0/S1/S2 the ROM was made with.
+    rom : ReducedModel
+        A second-order ROM that kept its basis ``T``.
+    xi, rayleigh, solver
+        As in `frf_error_bound`.
+
+    Returns
+    -------
+    ResidualData
+    """
+    T = getattr(rom, "T", None)
+    if not hasattr(rom, "Phi"):
+        raise CertificateError(f"a {rom.method} ROM has no Galerkin basis")
+    if T is None:
+        raise ModelError("the FRF bound needs the ROM's basis T (save the ROM with include_T)")
+    if rom.n_full != model.n_dof or T.shape[0] != model.n_dof:
+        raise ModelError(
+            f"the ROM was made from a model with {rom.n_full} DOF, this model has {model.n_dof}"
+        )
+    if model.B0 is None or model.S1 is None or rom.B_red is None or rom.S1_red is None:
+        raise ModelError("the FRF bound needs inputs and outputs (B0, S1) in the model and ROM")
+    if model.B0.shape[1] != rom.B_red.shape[1] or model.S1.shape[0] != rom.S1_red.shape[0]:
+        raise ModelError(
+            f"the ROM has {rom.B_red.shape[1]} inputs and {rom.S1_red.shape[0]} outputs, the "
+            f"model {model.B0.shape[1]} and {model.S1.shape[0]}"
+        )
+    xi, a, b = _damping_of(model, rom, xi, rayleigh)
+    K, M = sp.csr_matrix(model.K), sp.csr_matrix(model.M)
+    N = K.shape[0]
+    try:
+        F = factorize(K, solver=solver, name="K")
+    except SingularMatrixError:
+        raise CertificateError(
+            "K is singular (a free structure): the FRF bound needs a supported model"
+        ) from None
+    theta = np.asarray(rom.omega2, dtype=float)
+    if np.any(theta <= 0):
+        raise CertificateError("a reduced eigenvalue is not positive: K is not definite")
+    X = np.asarray(T) @ rom.Phi
+    MX = M @ X
+    B = model.B0.toarray()
+    S1t = model.S1.T.toarray()
+    S2t = np.zeros_like(S1t) if model.S2 is None else model.S2.T.toarray()
+    q = S1t.shape[1]
+    has_v = bool(np.any(S2t))
+    Y = np.hstack([B, S1t] + ([S2t] if has_v else []) + [MX])
+    W = F.solve(np.asfortranarray(Y))
+    # K-orthogonal projection onto span(X): coefficient Theta^-1 X' K W = Theta^-1 X' Y
+    P = W - X @ ((X.T @ Y) / theta[:, None])
+    unproj = np.sqrt(np.clip(np.einsum("ij,ij->j", Y, W), 0, None))  # ||W_j||_K
+    KP = K @ P
+    Gam = P.T @ KP
+    Gam = 0.5 * (Gam + Gam.T)
+    lam, U = np.linalg.eigh(Gam)
+    Lt = np.sqrt(np.clip(lam, 0, None))[:, None] * U.T  # ||Lt c|| = sqrt(c' Gam c)
+    fl = ROUNDOFF * np.sqrt(N) * unproj
+    p = B.shape[1]
+    iB = slice(0, p)
+    i1 = slice(p, p + q)
+    i2 = slice(p + q, p + 2 * q) if has_v else slice(0, 0)
+    iM = slice(Y.shape[1] - theta.size, Y.shape[1])
+    interior = Interior.build(
+        K, M, np.arange(N), np.zeros(0, dtype=np.int64), F, 0.0, np.zeros((N, 0))
+    )
+    V_M = W[:, iM]
+    spec, sturm, _ = _spectrum(model, theta, X, interior, MX, V_M, solver, rom.info)
+    # eigen-residual of ROM mode k: K^-1 r_k = -theta_k P_M,k
+    e = theta * np.sqrt(np.clip(np.diag(Gam)[iM], 0, None)) + theta * fl[iM]
+    # ||K^-1 r_k||_M: with ||K^-1 r_k||_K it bounds the damping misfit of mode k
+    PM = P[:, iM]
+    e_m = theta * np.sqrt(np.clip(np.einsum("ij,ij->j", PM, M @ PM), 0, None)) + theta * fl[iM]
+    c1 = np.asarray(rom.S1_red @ rom.Phi)
+    c2 = np.zeros_like(c1) if rom.S2_red is None else np.asarray(rom.S2_red @ rom.Phi)
+    zq = np.zeros((Lt.shape[0], q))
+    return ResidualData(
+        theta=theta,
+        g=rom.Phi.T @ rom.B_red,
+        c1=c1,
+        c2=c2,
+        xi=xi,
+        a=a,
+        b=b,
+        L_B=Lt[:, iB],
+        L_1=Lt[:, i1],
+        L_2=Lt[:, i2] if has_v else zq,
+        L_M=Lt[:, iM],
+        fl_B=fl[iB],
+        fl_1=fl[i1],
+        fl_2=fl[i2] if has_v else np.zeros(q),
+        fl_M=fl[iM],
+        e=e,
+        e_m=e_m,
+        spectrum=spec,
+        sturm=sturm,
+    )
+
+
+def _galerkin_bound(d: ResidualData, omega: np.ndarray):
+    """Bound, floor, ROM FRF and rho at the frequencies ``omega`` (all small dense work)."""
+    w = np.asarray(omega, dtype=float)
+    th = d.theta
+    sq = np.sqrt(th)
+    # the ROM's modal denominators (partcb's damping rule: xi on the ROM's modes plus the
+    # projected Rayleigh C, diagonal in the ROM's modes)
+    cr = 2 * d.xi * sq + d.a + d.b * th
+    dr = th[None, :] - w[:, None] ** 2 + 1j * w[:, None] * cr[None, :]  # (n_w, N_r)
+    Yp = d.g[None, :, :] / dr[:, :, None]  # (n_w, N_r, p)
+    c_out = d.c1[None] + 1j * w[:, None, None] * d.c2[None]  # (n_w, q, N_r)
+    Zd = np.transpose(c_out, (0, 2, 1)) / dr[:, :, None]  # (n_w, N_r, q)
+    G_r = np.einsum("wqn,wnp->wqp", c_out, Yp)
+    # coefficient of the mass block: (w^2 - i w (a + 2 xi sqrt(theta))) per ROM mode
+    coef = w[:, None] ** 2 - 1j * w[:, None] * (d.a + 2 * d.xi * sq)[None, :]
+    cY, cZ = coef[:, :, None] * Yp, coef[:, :, None] * Zd
+    Vp = d.L_B[None] + np.einsum("mn,wnp->wmp", d.L_M, cY)
+    Vd = d.L_1[None] + 1j * w[:, None, None] * d.L_2[None] + np.einsum("mn,wnq->wmq", d.L_M, cZ)
+    a_p = np.linalg.norm(Vp, axis=1)  # (n_w, p)
+    a_d = np.linalg.norm(Vd, axis=1)  # (n_w, q)
+    f_p = d.fl_B[None] + np.einsum("n,wnp->wp", d.fl_M, np.abs(cY))
+    f_d = d.fl_1[None] + w[:, None] * d.fl_2[None] + np.einsum("n,wnq->wq", d.fl_M, np.abs(cZ))
+    # partcb's damping rule: the ROM's modal damping differs from the projection of the
+    # full model's by the Ritz residuals of its modes (docs/evidence.md)
+    lam_lo = np.sqrt(max(d.spectrum.lambda_min, 0.0))
+    # ||K^-1/2 (C_xi - 2 xi sqrt(theta_k) M) x_k|| <= 2 xi min(e_k / (sqrt(theta_k) + sqrt(
+    # lambda_1)), e_m,k): the function 1 / (sqrt(lambda) + sqrt(theta_k)) of the pencil is at
+    # most 1 / (sqrt(theta_k) + sqrt(lambda_1)) and at most 1 / sqrt(lambda)
+    ck = 2 * d.xi * np.minimum(d.e / (sq + lam_lo), d.e_m)
+    m_p = w[:, None] * np.einsum("n,wnp->wp", ck, np.abs(Yp))
+    m_d = w[:, None] * np.einsum("n,wnq->wq", ck, np.abs(Zd))
+    Bm = 2 * d.xi * np.outer(d.e, d.e) / (sq[:, None] + sq[None, :])
+    t = w[:, None, None] * np.einsum("wnq,nk,wkp->wqp", np.abs(Zd), Bm, np.abs(Yp))
+    rho = d.rho(w)
+    r = rho[:, None, None]
+    main = r * (a_d[:, :, None] + m_d[:, :, None]) * (a_p[:, None, :] + m_p[:, None, :]) + t
+    full = r * (a_d + f_d + m_d)[:, :, None] * (a_p + f_p + m_p)[:, None, :] + t
+    # the ROM's own FRF is known to a few ulps of its modal sum
+    absum = np.einsum("wqn,wnp->wqp", np.abs(c_out), np.abs(Yp))
+    floor = (full - main) + ROUNDOFF * th.size * absum
+    return main + floor, floor, G_r, rho
+
+
+def frf_error_bound(
+    model,
+    rom,
+    omega: np.ndarray,
+    *,
+    xi: float | None = None,
+    rayleigh: tuple[float, float] | None = None,
+    solver: str = "auto",
+    data: ResidualData | None = None,
+) -> FRFBound:
+    """Certified bound of ``|G_ij(w) - G_r,ij(w)|`` for every input-output pair.
+
+    ``G`` is the full model damped the way partcb defines it (the model's C plus modal
+    damping ``xi`` on every exact mode), ``G_r`` the ROM as partcb builds it (its projected
+    C plus ``xi`` on every ROM mode, `partcb.rom.ReducedModel.state_space`).
+
+    Parameters
+    ----------
+    model : StructuralModel
+        The full model (B0, S1, optional S2 and C), the one the ROM was made from.
+    rom : ReducedModel or StateSpaceROM
+        A Galerkin ROM with its basis ``T`` (every second-order method), or a balanced
+        truncation (its Hankel bound).
+    omega : array_like
+        Angular frequencies [rad/s], ``>= 0``.
+    xi : float, optional
+        Modal damping ratio of every mode (default: the ROM's ``xi``).
+    rayleigh : (float, float), optional
+        ``(a, b)`` of a model whose C is ``a M + b K`` (checked); default: detected.
+    solver : str
+        Back end of the factorizations of ``K`` and of the Sturm count.
+    data : ResidualData, optional
+        `residual_data` of this ROM, already computed (no new solves).
+
+    Returns
+    -------
+    FRFBound
+
+    Raises
+    ------
+    CertificateError
+        Where no certified bound is available: a C that is neither Rayleigh nor absent,
+        per-mode damping ratios, a free structure (singular K).
+    """
+    omega = np.asarray(omega, dtype=float).ravel()
+    if omega.size == 0 or np.any(~np.isfinite(omega)) or np.any(omega < 0):
+        raise ModelError("omega must be a non-empty array of frequencies >= 0 [rad/s]")
+    if not hasattr(rom, "Phi"):
+        return _hankel_bound(model, rom, omega, xi)
+    d = data or residual_data(model, rom, xi=xi, rayleigh=rayleigh, solver=solver)
+    bound, floor, G_r, rho = _galerkin_bound(d, omega)
+    words = f"modal damping xi = {d.xi:g} on every mode"
+    if d.a or d.b:
+        words += f" plus Rayleigh C = {d.a:g} M + {d.b:g} K"
+    return FRFBound(
+        omega=omega,
+        bound=bound,
+        g_r=G_r,
+        floor=floor,
+        rho=rho,
+        rho_global=rho_global(d.xi_min),
+        xi=d.xi,
+        rayleigh=(d.a, d.b) if (d.a or d.b) else None,
+        damping=words,
+        kind="primal-dual",
+        sturm=d.sturm,
+    )
+
+
+def _hankel_bound(model, rom, omega, xi) -> FRFBound:
+    """Balanced truncation: ``||G - G_r||_inf <= 2 sum(discarded Hankel singular values)``."""
+    info = rom.info
+    if "hsv_discarded_sum" not in info:
+        raise CertificateError(f"a {rom.method} ROM carries no error bound")
+    xi_rom = np.asarray(info.get("xi", 0.0), dtype=float)
+    if xi is not None and not np.allclose(xi_rom, xi):
+        raise CertificateError(
+            f"the balanced ROM was truncated with xi = {xi_rom.ravel()[0]:g}; its bound holds "
+            "for that damping only"
+        )
+    if model.C is not None:
+        raise CertificateError("balanced truncation replaces the model's C by modal damping")
+    A, B, C, D = rom.state_space()
+    n = A.shape[0]
+    G_r = np.empty((omega.size, C.shape[0], B.shape[1]), dtype=complex)
+    for k, w in enumerate(omega):
+        G_r[k] = C @ np.linalg.solve(1j * w * np.eye(n) - A, B) + D
+    floor = ROUNDOFF * n * np.abs(G_r) + 1e-12 * float(np.sum(info.get("hsv", [0.0])[:1]))
+    bound = 2 * float(info["hsv_discarded_sum"]) + floor
+    x = float(xi_rom.ravel()[0]) if xi_rom.size else 0.0
+    return FRFBound(
+        omega=omega,
+        bound=np.broadcast_to(bound, G_r.shape).copy(),
+        g_r=G_r,
+        floor=np.broadcast_to(floor, G_r.shape).copy(),
+        rho=np.full(omega.size, np.nan),
+        rho_global=np.nan,
+        xi=x,
+        rayleigh=None,
+        damping=f"modal damping xi = {x:g} on every mode (the balanced truncation's)",
+        kind="hankel",
+    )
