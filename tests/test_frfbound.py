@@ -1,0 +1,161 @@
+"""The certified FRF-error bound against dense references (`partcb.frfbound`)."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from helpers import random_model
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import partcb
+from partcb.compare import method_options
+from partcb.errors import CertificateError
+from partcb.frfbound import frf_error_bound, rayleigh_coefficients, rho_global
+from partcb.methods import reduce
+from partcb.partition import Partition
+from partcb.rom import Basis, project
+from partcb.solvers import dense_modes
+
+GALERKIN = ["partitioned", "partitioned_refined", "modal", "modal_static", "guyan", "craig_bampton"]
+
+
+def dense_frf(model, omega, xi, ab=(0.0, 0.0)):
+    """The complete model's FRF, damped as partcb defines it: C plus xi on every exact mode."""
+    lam, Phi = dense_modes(model.K.toarray(), model.M.toarray())
+    g = np.asarray((model.B0.T @ Phi).T)
+    c1 = np.asarray(model.S1 @ Phi)
+    c2 = np.zeros_like(c1) if model.S2 is None else np.asarray(model.S2 @ Phi)
+    w = omega[:, None]
+    a, b = ab
+    d = lam - w**2 + 1j * w * (2 * xi * np.sqrt(lam) + a + b * lam)
+    c = c1[None] + 1j * w[:, :, None] * c2[None]
+    return np.einsum("wqn,wn,np->wqp", c, 1 / d, g)
+
+
+def assert_covers(model, rom, omega, xi, ab=(0.0, 0.0)):
+    fb = frf_error_bound(model, rom, omega, xi=xi)
+    true = np.abs(dense_frf(model, omega, xi, ab) - fb.g_r)
+    # the dense reference is itself known to round-off only
+    slack = 1e-12 * np.abs(fb.g_r).max()
+    worst = np.max(true - fb.bound)
+    assert worst <= slack, f"bound below the true error by {worst:.3g} ({rom.method})"
+    return fb, true
+
+
+def _clustered(model):
+    """Two unconnected copies of a model: every eigenvalue is double."""
+    K = sp.block_diag([model.K, model.K * (1 + 1e-9)]).tocsr()
+    M = sp.block_diag([model.M, model.M]).tocsr()
+    B0 = sp.vstack([model.B0, model.B0]).tocsr()
+    return partcb.StructuralModel(K=K, M=M, B0=B0, S1=B0.T.tocsr())
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(14, 36),
+    consistent=st.booleans(),
+    method=st.sampled_from(GALERKIN + ["random basis"]),
+    xi=st.sampled_from([0.002, 0.02, 0.1]),
+    rayleigh=st.booleans(),
+    clustered=st.booleans(),
+    size=st.integers(6, 12),
+)
+def test_bound_never_below_the_true_error(
+    seed, n, consistent, method, xi, rayleigh, clustered, size
+):
+    model = random_model(n, seed=seed, consistent_mass=consistent, n_in=2)
+    if clustered:
+        model = _clustered(model)
+    rng = np.random.default_rng(seed)
+    ab = (0.0, 0.0)
+    if rayleigh:
+        lam1 = dense_modes(model.K.toarray(), model.M.toarray(), 1)[0][0]
+        ab = (1e-3 * np.sqrt(lam1), 1e-3 / np.sqrt(lam1))
+        model = model.with_(C=ab[0] * model.M + ab[1] * model.K)
+    retained = np.unique(model.B0.tocoo().row)
+    if method == "random basis":  # K^-1 B0 is not in its span: the load term is explicit
+        T = rng.standard_normal((model.n_dof, size))
+        rom = project(model, Basis(T, retained), method="random")
+    else:
+        part = Partition((np.arange(model.n_dof) * 2) // model.n_dof)
+        opts = method_options(method, size, model, partition=part, retained=retained)
+        if isinstance(opts, str):
+            return
+        if method == "partitioned_refined":
+            opts["tol"] = 1e-8
+        rom = reduce(model, "partitioned" if method == "partitioned_refined" else method, **opts)
+    top = np.sqrt(rom.omega2[min(4, rom.n_r - 1)])
+    omega = np.concatenate([[0.0], np.linspace(0.02, 1.5, 60) * top, np.sqrt(rom.omega2[:5])])
+    assert_covers(model, rom, omega, xi, ab)
+
+
+def test_velocity_outputs_and_the_global_factor():
+    model = random_model(30, seed=3, n_in=2)
+    model = model.with_(S2=model.S1 * 0.3)
+    part = Partition((np.arange(30) * 3) // 30)
+    rom = reduce(model, partition=part, n_modes=[3, 3, 3])
+    omega = np.linspace(0, 2.0, 80) * np.sqrt(rom.omega2[-1])
+    fb, true = assert_covers(model, rom, omega, 0.05)
+    assert fb.rho.max() <= rho_global(0.05) * (1 + 1e-12)
+    assert np.isclose(rho_global(0.05), 1 / (2 * 0.05 * np.sqrt(1 - 0.05**2)))
+
+
+def test_paper_truss_targets():
+    # the issue's targets: SRM34 and the refined SRM34, xi = 0.02, 400 frequencies up to
+    # 1.2 x the 10th reduced frequency
+    pt = partcb.paper_truss()
+    model = pt.model
+    part = Partition.from_sets(pt.subdomains, model.n_dof)
+    medians = {}
+    for tol in (None, 1e-10):
+        rom = reduce(model, partition=part, n_modes=[10, 20], tol=tol)
+        wmax = 1.2 * np.sqrt(rom.omega2[9])
+        omega = np.linspace(wmax / 400, wmax, 400)
+        fb, true = assert_covers(model, rom, omega, 0.02)
+        above = true > 1e3 * np.finfo(float).eps * np.abs(fb.g_r).max()
+        medians[tol] = float(np.median(fb.bound[above] / true[above]))
+        assert fb.sturm is not None and fb.sturm["passed"]
+    assert medians[None] <= 10
+    # refined: the residuals are 1e-10, the bound is then the ROM's damping misfit on
+    # its unrefined top modes (measured 40x the true error)
+    assert medians[1e-10] <= 60
+
+
+def test_balanced_truncation_hankel_bound():
+    model = random_model(24, seed=5, n_in=1)
+    rom = reduce(model, "balanced", n_modes=5, xi=0.05)
+    omega = np.linspace(0, 2, 50) * np.sqrt(
+        dense_modes(model.K.toarray(), model.M.toarray(), 5)[0][-1]
+    )
+    fb = frf_error_bound(model, rom, omega)
+    true = np.abs(dense_frf(model, omega, 0.05) - fb.g_r)
+    assert np.all(true <= fb.bound)
+    assert fb.kind == "hankel"
+    with pytest.raises(CertificateError, match="xi"):
+        frf_error_bound(model, rom, omega, xi=0.01)
+
+
+def test_no_bound_for_other_damping():
+    model = random_model(20, seed=1)
+    rng = np.random.default_rng(0)
+    D = sp.diags(rng.uniform(0.01, 0.1, 20)).tocsr()  # not a M + b K
+    damped = model.with_(C=D)
+    rom = reduce(damped, "modal", n_modes=6)
+    with pytest.raises(CertificateError, match="Rayleigh"):
+        frf_error_bound(damped, rom, np.array([0.1]))
+    rom0 = reduce(model, "modal", n_modes=6)
+    with pytest.raises(CertificateError, match="per-mode"):
+        frf_error_bound(model, rom0, np.array([0.1]), xi=np.linspace(0.01, 0.02, 6))
+    assert rayleigh_coefficients(D, model.K, model.M) is None
+    a, b = rayleigh_coefficients(0.3 * model.M + 0.002 * model.K, model.K, model.M)
+    assert np.isclose(a, 0.3) and np.isclose(b, 0.002)
+
+
+def test_rom_method_is_the_function():
+    model = random_model(20, seed=2)
+    rom = reduce(model, "modal_static", n_modes=6)
+    omega = np.array([0.0, 0.5, 1.0])
+    a = rom.frf_bound(model, omega, xi=0.02).bound
+    b = frf_error_bound(model, rom, omega, xi=0.02).bound
+    assert np.array_equal(a, b)
