@@ -100,7 +100,8 @@ def test_frf_catches_wrong_input_and_missing_static_correction(paper):
 def test_frf_against_direct_solve(paper):
     m, _, rom, _, _, _ = paper
     rep = check_rom(m, rom, n_freq=7, band_hz=(0.0, 0.5))
-    assert rep.freq_hz.size == 7 and rep.freq_hz[0] == 0.0
+    assert rep.freq_hz.size >= 7 and rep.freq_hz[0] == 0.0
+    assert np.all(np.diff(rep.freq_hz) > 0)
     K, M = m.K.toarray(), m.M.toarray()
     for j, f in enumerate(rep.freq_hz):
         om = 2 * np.pi * f
@@ -110,6 +111,25 @@ def test_frf_against_direct_solve(paper):
     res = np.concatenate([rep.freq_full_hz, rom.freq_hz])
     near = np.min(np.abs(rep.freq_hz[:, None] - res[None]) / res[None], axis=1)
     assert near.min() >= 5e-3 * (1 - 1e-9)
+
+
+def test_frf_samples_log_spaced_and_dense_at_every_resonance(paper):
+    # issue 15: 200 linear samples missed the resonance peaks
+    m, _, rom, _, _, _ = paper
+    rep = check_rom(m, rom, n_freq=40)
+    f = rep.freq_hz
+    inside = rom.freq_hz[(rom.freq_hz > f[1]) & (rom.freq_hz < f[-1])]
+    assert inside.size >= 10
+    for r in inside:  # samples within 2 % on both sides of every reduced resonance
+        assert np.any((f < r) & (f > 0.98 * r)) and np.any((f > r) & (f < 1.02 * r))
+    # the low decade is sampled too (log spacing), not 1 or 2 linear samples
+    assert np.sum((f > 0) & (f < 0.1 * f[-1])) >= 10
+    # the certified bound covers the dense true error of every pair
+    assert rep.frf_bound is not None and rep.frf_bound_true is not None
+    assert np.all(rep.frf_bound_true <= rep.frf_bound.bound + rep.frf_bound_ref_floor)
+    assert "covered everywhere (to the dense reference's round-off): True" in rep.to_markdown()
+    d = rep.to_dict()["frf_bound"]
+    assert len(d["omega"]) == len(d["bound"]) == len(d["g_max"]) and d["xi"] > 0
 
 
 def test_rom_file_with_and_without_T(paper, tmp_path):
@@ -171,7 +191,13 @@ def test_outputs_markdown_json_plots(paper, tmp_path):
     d = json.loads(json.dumps(rep.to_dict()))
     assert d["k"] == 5 and len(d["mac_diag"]) == 5 and d["frf_err_low"] < FRF_TOL
     files = write_check(rep, tmp_path / "chk")
-    assert [f.name for f in files] == ["check.md", "check.json", "frf.png", "mac.png"]
+    assert [f.name for f in files] == [
+        "check.md",
+        "check.json",
+        "frf.png",
+        "frf_bound.png",
+        "mac.png",
+    ]
     assert all(f.stat().st_size > 1000 for f in files[2:])
     from matplotlib.figure import Figure
 

@@ -26,9 +26,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from .errors import CertificateError
+from .frfbound import FRFBound, frf_error_bound
 from .linalg import is_rigid, lowest_modes, mass_shift
+from .methods.modal import DEFAULT_XI
 from .model import ModelError, StructuralModel, collocated_outputs
-from .response import ModalSystem, frf_full, frf_modal, mac
+from .response import FULL_DENSE_MAX, ModalSystem, frf_full, frf_modal, full_modes, mac
 from .rom import ReducedModel
 from .validate import integer, real
 
@@ -94,6 +97,15 @@ class CheckReport:
         The ROM's certified relative eigenvalue error bounds (`partcb.certify`).
     sturm : dict or None
         A Sturm count (`partcb.certify.SturmResult.to_dict`) when asked for.
+    frf_bound : FRFBound or None
+        The certified bound of the damped FRF error of every pair (`partcb.frfbound`),
+        at ``freq_hz`` plus the reduced resonances (None: not available, see notices).
+    frf_bound_true : ndarray, shape (n_w, q, p) or None
+        The true error at the same frequencies and damping, where the complete model was
+        solved densely (up to `partcb.response.FULL_DENSE_MAX` DOF).
+    frf_bound_ref_floor : ndarray, shape (n_w, q, p) or None
+        The round-off of that dense reference (its modal sum): the true error is known
+        only to that.
     """
 
     k: int
@@ -115,6 +127,9 @@ class CheckReport:
     notices: tuple[str, ...] = ()
     error_bound: np.ndarray | None = None
     sturm: dict | None = None
+    frf_bound: FRFBound | None = None
+    frf_bound_true: np.ndarray | None = None
+    frf_bound_ref_floor: np.ndarray | None = None
 
     @property
     def frf_err_low(self) -> float | None:
@@ -162,7 +177,37 @@ class CheckReport:
             "notices": list(self.notices),
             "error_bound": lst(self.error_bound),
             "sturm": self.sturm,
+            "frf_bound": self._bound_dict(),
         }
+
+    def _bound_dict(self) -> dict | None:
+        if self.frf_bound is None:
+            return None
+        d = self.frf_bound.to_dict()
+        t = self.frf_bound_true
+        d["true_error"] = None if t is None else t.reshape(t.shape[0], -1).max(axis=1).tolist()
+        return d
+
+    def bound_summary(self) -> str | None:
+        """One line on the certified FRF error bound (None if there is none)."""
+        fb = self.frf_bound
+        if fb is None:
+            return None
+        rel = fb.max_bound.max() / max(fb.g_max.max(), np.finfo(float).tiny)
+        line = (
+            f"certified FRF error bound ({fb.damping}; {fb.omega.size} frequencies "
+            f"{fb.omega[0] / (2 * np.pi):.4g}-{fb.omega[-1] / (2 * np.pi):.4g} Hz): "
+            f"max over pairs and band {fb.max_bound.max():.2e} ({rel:.1e} of max |G_r|), "
+            f"H-inf over the samples {fb.hinf:.2e}"
+        )
+        t = self.frf_bound_true
+        if t is not None:
+            covered = bool(np.all(t <= fb.bound + self.frf_bound_ref_floor))
+            line += (
+                f"; dense true error max {t.max():.2e}, covered everywhere (to the dense "
+                f"reference's round-off): {covered}"
+            )
+        return line
 
     def to_markdown(self) -> str:
         """The report as a markdown table plus a few summary lines."""
@@ -202,6 +247,8 @@ class CheckReport:
             from .certify import SturmResult
 
             out.append(SturmResult.from_dict(self.sturm).summary())
+        if self.frf_bound is not None:
+            out.append(self.bound_summary())
         if self.frf_rel_err is not None:
             lo = self.frf_err_low
             out.append(
@@ -266,6 +313,8 @@ def check_rom(
     solver: str = "auto",
     progress: Callable | None = None,
     sturm: bool = False,
+    xi: float | None = None,
+    bound: bool = True,
 ) -> CheckReport:
     """Compare a reduced model with the full model it was made from.
 
@@ -292,6 +341,12 @@ def check_rom(
         reduced eigenvalue: proves that no exact mode below it is missing.
     progress : callable, optional
         ``tqdm``-like wrapper of the FRF frequency loop.
+    xi : float, optional
+        Modal damping ratio of the certified FRF bound (default: the ROM's ``xi`` if
+        positive, else `partcb.methods.modal.DEFAULT_XI`).
+    bound : bool
+        Compute the certified FRF error bound (`partcb.frfbound.frf_error_bound`; it
+        needs the ROM's ``T`` and works at every size: no full FRF solve).
 
     Returns
     -------
@@ -299,9 +354,12 @@ def check_rom(
 
     Notes
     -----
-    Both FRFs are undamped (``C`` and the modal ``xi`` are ignored) so that the
-    comparison measures the basis alone; sample frequencies are moved off the
-    resonances of both models by 0.5 %. The low-frequency error (below half the first
+    Both sampled FRFs are undamped (``C`` and the modal ``xi`` are ignored) so that the
+    comparison measures the basis alone; samples are log-spaced, with a ladder of extra
+    samples on each side of every reduced resonance, all moved off the resonances of
+    both models by 0.5 %. The certified bound is of the damped FRF (the model's C where
+    it is Rayleigh, plus ``xi`` on every mode), at the same samples plus the reduced
+    resonances themselves. The low-frequency error (below half the first
     elastic frequency) is where a missing static correction or a wrong ``T'B0`` shows.
     """
     n_freq = integer(n_freq, "n_freq (FRF samples)", minimum=1)
@@ -410,7 +468,11 @@ def check_rom(
             if not (0 <= lo < hi):
                 raise ModelError(f"the FRF band must satisfy 0 <= low < high, got {band_hz}")
         res = [f_rom] + ([f_full] if f_full is not None else [])
-        freq_hz = _off_resonance(np.linspace(lo, hi, int(n_freq)), np.concatenate(res))
+        freq_hz = np.unique(
+            _off_resonance(frequency_grid(lo, hi, int(n_freq), f_rom), np.concatenate(res))
+        )
+        # samples moved onto one another: one of them is enough
+        freq_hz = freq_hz[np.r_[True, np.diff(freq_hz) > 1e-9 * freq_hz[1:]]]
         first = elastic if f_full is None else f_full[~is_rigid(w_full, w2max)]
         low_hz = 0.5 * float(first[0]) if first.size else None
         omega = 2 * np.pi * freq_hz
@@ -422,6 +484,23 @@ def check_rom(
         den = np.linalg.norm(H_f.reshape(len(omega), -1), axis=1)
         frf_err = num / np.where(den > 0, den, 1.0)
 
+    fb = fb_true = ref_floor = None
+    if bound and freq_hz.size and T is not None:
+        xi_b = xi if xi is not None else (float(np.max(rom.xi)) or DEFAULT_XI)
+        res_in = f_rom[(f_rom >= freq_hz[0]) & (f_rom <= freq_hz[-1])]
+        omega_b = 2 * np.pi * np.unique(np.concatenate([freq_hz, res_in]))
+        try:
+            fb = frf_error_bound(io_model, rom, omega_b, xi=xi_b, solver=solver)
+        except (CertificateError, ModelError) as exc:
+            notices.append(f"no certified FRF bound: {exc}")
+        if fb is not None and full and model.n_dof <= FULL_DENSE_MAX:
+            G_ref, ref_floor = _dense_frf(io_model, fb)
+            fb_true = np.abs(G_ref - fb.g_r)
+        elif fb is not None:
+            notices.append(
+                f"the damped full FRF is not solved above {FULL_DENSE_MAX} DOF (or without "
+                "the full solve): the certified bound is the evidence"
+            )
     bound = getattr(rom, "error_bound", None)
     sturm_res = None
     if sturm:
@@ -448,4 +527,45 @@ def check_rom(
         frf_rel_err=frf_err,
         frf_low_hz=low_hz,
         notices=tuple(notices),
+        frf_bound=fb,
+        frf_bound_true=fb_true,
+        frf_bound_ref_floor=ref_floor,
     )
+
+
+def frequency_grid(lo: float, hi: float, n: int, resonances: np.ndarray) -> np.ndarray:
+    """FRF samples [Hz]: ``n`` log-spaced in the band, plus a ladder at every resonance.
+
+    A lower end of 0 starts the log grid at ``hi / 1000`` (with 0 itself as a sample).
+    Each resonance inside the band gets samples at ``f (1 +- d)``, ``d`` = 0.5, 1.5 and
+    4 % (the peaks of a lightly damped FRF are that narrow).
+    """
+    start = lo if lo > 0 else hi / 1000
+    grid = np.geomspace(start, hi, max(n, 2))
+    r = np.asarray(resonances, dtype=float)
+    r = r[(r > start) & (r < hi)]
+    ladder = np.array([0.005, 0.015, 0.04])
+    extra = np.concatenate([r * (1 - ladder[:, None]), r * (1 + ladder[:, None])]).ravel()
+    extra = extra[(extra >= start) & (extra <= hi)]
+    out = np.unique(np.concatenate([grid, extra] + ([[0.0]] if lo == 0 else [])))
+    return out
+
+
+def _dense_frf(model: StructuralModel, fb: FRFBound) -> tuple[np.ndarray, np.ndarray]:
+    """The complete model's FRF at ``fb.omega`` with the bound's damping (dense modes).
+
+    Returns the FRF and its round-off (``N eps`` times the sum of the terms' magnitudes,
+    plus the eigenvectors' own ``N eps`` relative error).
+    """
+    lam, Phi = full_modes(model)
+    a, b = fb.rayleigh or (0.0, 0.0)
+    g = np.asarray((model.B0.T @ Phi).T)
+    c1 = np.asarray(model.S1 @ Phi)
+    c2 = np.zeros_like(c1) if model.S2 is None else np.asarray(model.S2 @ Phi)
+    w = fb.omega[:, None]
+    lam_c = np.clip(lam, 0, None)
+    d = lam - w**2 + 1j * w * (2 * fb.xi * np.sqrt(lam_c) + a + b * lam)
+    c = c1[None] + 1j * w[:, :, None] * c2[None]
+    G = np.einsum("wqn,wn,np->wqp", c, 1 / d, g)
+    mag = np.einsum("wqn,wn,np->wqp", np.abs(c), 1 / np.abs(d), np.abs(g))
+    return G, 2 * lam.size * np.finfo(float).eps * mag

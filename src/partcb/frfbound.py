@@ -34,7 +34,7 @@ import scipy.sparse as sp
 
 from .certify import Interior, SturmResult, ritz_bounds, ritz_residuals, sturm_check, sturm_shift
 from .errors import CertificateError, ModelError, SingularMatrixError
-from .solvers import factorize
+from .linalg import factorize
 
 __all__ = [
     "FRFBound",

@@ -10,7 +10,7 @@ from pathlib import Path
 from .check import CheckReport
 from .io.common import jsonable
 from .methods import METHOD_NAMES
-from .plots import compare_figures, plot_check_frf, plot_mac
+from .plots import compare_figures, plot_check_frf, plot_frf_bound, plot_mac
 
 __all__ = [
     "fmt",
@@ -87,7 +87,10 @@ def write_outputs(res: dict, out: str | Path, plots: bool = True) -> list[str]:
 
 
 def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool = True):
-    """Write ``check.md``, ``check.json`` and (if ``plots``) ``frf.png``, ``mac.png``.
+    """Write ``check.md``, ``check.json`` and (if ``plots``) the PNG figures.
+
+    The figures: ``frf.png`` (every pair, full vs reduced), ``frf_bound.png`` (the
+    certified FRF error bound) and ``mac.png``.
 
     ``mac.png`` is written only where there is a MAC (T kept and the full modes
     computed); the report's notices say why it is missing otherwise.
@@ -103,7 +106,7 @@ def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool 
     files[0].write_text(report.to_markdown(), encoding="utf-8")
     files[1].write_text(json.dumps(report.to_dict(), indent=1), encoding="utf-8")
     if plots:
-        figs = [("frf.png", plot_check_frf)]
+        figs = [("frf.png", plot_check_frf), ("frf_bound.png", plot_frf_bound)]
         if report.mac is not None:  # no empty placeholder image
             figs.append(("mac.png", plot_mac))
         for name, fn in figs:
