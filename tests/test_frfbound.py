@@ -14,7 +14,7 @@ from partcb.frfbound import frf_error_bound, rayleigh_coefficients, rho_global
 from partcb.methods import reduce
 from partcb.partition import Partition
 from partcb.rom import Basis, project
-from partcb.solvers import dense_modes
+from partcb.linalg import dense_modes
 
 GALERKIN = ["partitioned", "partitioned_refined", "modal", "modal_static", "guyan", "craig_bampton"]
 

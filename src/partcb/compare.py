@@ -20,6 +20,10 @@ all modes, every mode damped by the same modal ratio ``xi``):
 - closed loop: an LQG controller designed on the ROM, closed on the complete model
   (`partcb.lqg.closed_loop_check`); spillover is judged on the full modes no ROM pole is matched
   to (the same `partcb.metrics.match_modes` rule);
+- certificates, at any size (no reference needed): the H-infinity over the band of the
+  certified FRF error bound (`partcb.frfbound`) and the small-gain verdict that the same
+  LQG controller stabilises the complete model (`partcb.smallgain`; ``certified_stable``
+  False means "not proved");
 - reduced size, build time and peak Python-heap memory (``tracemalloc``).
 
 The grid runner `compare_model` loops over methods and sizes; `compare_paper` runs it
@@ -57,6 +61,7 @@ from .model import StructuralModel, parse_dofs, retained_dofs
 from .partition import Partition
 from .report import runs_table, write_outputs
 from .rom import ROM, StateSpaceROM
+from .smallgain import certify_loop
 from .validate import integer, real
 
 __all__ = [
@@ -98,6 +103,12 @@ def evaluate(
         cl = closed_loop_check(rom.state_space(ref.xi), ref, weights=weights, J_full=J_full)
         out["_poles"] = cl.pop("poles")
         out.update(cl)
+        # the same controller certified on the complete model by the small-gain theorem
+        out.update(
+            certify_loop(
+                model, rom, xi=ref.xi, g0=ref.g0, weights=weights or LQGWeights(), omega=ref.omega
+            )
+        )
     return out
 
 

@@ -34,9 +34,9 @@ def runs_table(runs: Sequence[Mapping]) -> str:
     head = (
         "| N_r | method | eig err matched (k) | eig err by index | MAC min matched | step err "
         "| impulse err | FRF Hinf err | H2 err | build s | peak MB | CL max Re | CL stable "
-        "| spillover | J/J_full |"
+        "| spillover | J/J_full | FRF bound Hinf | certified stable (margin) |"
     )
-    lines = [head, "|" + "---|" * 15]
+    lines = [head, "|" + "---|" * 17]
     for r in sorted(runs, key=lambda r: (r["size"], METHOD_NAMES.index(r["method"]))):
         lines.append(
             f"| {r['size']} | {r['method']} | {fmt(r['eig_err'])} ({r['eig_k']}) "
@@ -45,9 +45,19 @@ def runs_table(runs: Sequence[Mapping]) -> str:
             f"| {fmt(r['frf_err'])} | {fmt(r['h2_err'])} | {fmt(r['build_s'], '.3f')} "
             f"| {fmt(r['peak_mb'], '.1f')} | {fmt(r.get('cl_max_re'), '.2e')} "
             f"| {fmt(r.get('closed_loop_stable'))} | {fmt(r.get('spillover'), '.1e')} "
-            f"| {fmt(r.get('J_ratio'), '.3f')} |"
+            f"| {fmt(r.get('J_ratio'), '.3f')} | {fmt(r.get('frf_bound_hinf'), '.2e')} "
+            f"| {_certified(r)} |"
         )
     return "\n".join(lines)
+
+
+def _certified(r: Mapping) -> str:
+    """``true (0.42)`` / ``not proved (11)`` / ``-`` of a run's small-gain verdict."""
+    if "certified_stable" not in r:
+        return "-"
+    m = r.get("small_gain_margin")
+    word = "true" if r["certified_stable"] else "not proved"
+    return word + ("" if m is None else f" ({m:.3g})")
 
 
 def write_outputs(res: dict, out: str | Path, plots: bool = True) -> list[str]:
@@ -82,6 +92,21 @@ def write_outputs(res: dict, out: str | Path, plots: bool = True) -> list[str]:
         if res["reference"].get("J_full_note"):
             md.append(f"- design on the complete model (J_full): {res['reference']['J_full_note']}")
         md += [f"- {r['method']} at N_r = {r['size']}: {r['closed_loop_note']}" for r in notes]
+    certs = [r for r in res["runs"] if "certified_stable" in r]
+    if certs:
+        md += [
+            "",
+            "Closed loop certified on the complete model (small-gain theorem with the "
+            "certified FRF error bound, over all frequencies; no reference needed). "
+            "`certified stable: true` is a proof; `not proved` proves nothing either way:",
+            "",
+        ]
+        md += [
+            f"- {r['method']} at N_r = {r['size']}: certified_stable = "
+            f"{str(r['certified_stable']).lower()}; {r['small_gain_note']}"
+            + (f"; {r['frf_bound_note']}" if r.get("frf_bound_note") else "")
+            for r in certs
+        ]
     (out / "compare.md").write_text("\n".join(md) + "\n")
     return ["compare.json", "compare.md", *figs]
 
