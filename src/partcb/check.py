@@ -364,6 +364,8 @@ def check_rom(
     """
     n_freq = integer(n_freq, "n_freq (FRF samples)", minimum=1)
     k = integer(k, "k (modes compared)", minimum=1)
+    if xi is not None:
+        xi = real(xi, "xi (the FRF bound's modal damping)", lo=0.0, hi=1.0, hi_open=True)
     if band_hz is not None:
         lo, hi = (real(f, "the FRF band [Hz]", lo=0.0) for f in band_hz)
         if not hi > lo:

@@ -91,6 +91,13 @@ def _check(p: argparse.ArgumentParser):
         help="Sturm count (LDL' inertia of K - sigma M) above the k-th mode: proves no mode "
         "below it is missing from the ROM",
     )
+    p.add_argument(
+        "--xi",
+        type=float,
+        help="modal damping ratio of the certified FRF error bound (default: the ROM's, "
+        "else 0.005)",
+    )
+    p.add_argument("--no-bound", action="store_true", help="skip the certified FRF bound")
     p.add_argument("--solver", choices=SOLVER_NAMES, default="auto")
     p.add_argument("--out", metavar="DIR", help="write check.md/json and PNG plots here")
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
@@ -124,6 +131,8 @@ def _check(p: argparse.ArgumentParser):
             solver=args.solver,
             progress=progress(args),
             sturm=args.sturm,
+            xi=args.xi,
+            bound=not args.no_bound,
         )
         print(rep.to_markdown())
         if args.out:
