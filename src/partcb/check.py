@@ -333,7 +333,8 @@ def check_rom(
         FRF band [Hz]; default 0 to 1.5 x the k-th reduced frequency (from a small
         positive frequency if there are rigid-body modes).
     full : bool
-        Solve the full eigenproblem (skipped anyway above `FULL_EIG_MAX` DOF).
+        Solve the full eigenproblem and the full FRF (both skipped anyway above
+        `FULL_EIG_MAX` DOF; the certified FRF bound needs neither).
     solver : str
         Factorization back end of the full eigen-solve.
     sturm : bool
@@ -479,12 +480,19 @@ def check_rom(
         low_hz = 0.5 * float(first[0]) if first.size else None
         omega = 2 * np.pi * freq_hz
         undamped = dataclasses.replace(io_model, C=None)
-        H_f = frf_full(undamped, omega, solver=solver, progress=progress)
         sys = ModalSystem(omega2, Phi.T @ B_red, S1_red @ Phi, S2_red @ Phi)
         H_r = frf_modal(sys, omega, 0.0)
-        num = np.linalg.norm((H_r - H_f).reshape(len(omega), -1), axis=1)
-        den = np.linalg.norm(H_f.reshape(len(omega), -1), axis=1)
-        frf_err = num / np.where(den > 0, den, 1.0)
+        if full and model.n_dof <= FULL_EIG_MAX:
+            H_f = frf_full(undamped, omega, solver=solver, progress=progress)
+            num = np.linalg.norm((H_r - H_f).reshape(len(omega), -1), axis=1)
+            den = np.linalg.norm(H_f.reshape(len(omega), -1), axis=1)
+            frf_err = num / np.where(den > 0, den, 1.0)
+        else:
+            notices.append(
+                "full FRF solves skipped"
+                + (f" ({model.n_dof} DOF > {FULL_EIG_MAX})" if full else " (full=False)")
+                + ": the certified FRF bound is the evidence"
+            )
 
     fb = fb_true = ref_floor = None
     if bound and freq_hz.size and T is not None:

@@ -333,13 +333,13 @@ def plot_check_frf(report, ax=None):
     matplotlib Axes
         The first panel.
     """
-    if report.H_full is None:
+    if report.H_rom is None:
         ax = ax or new_axes((7, 4))
         ax.text(0.5, 0.5, "no FRF (see notices)", ha="center", transform=ax.transAxes)
         return ax
     f = report.freq_hz
     pos = f > 0  # a log axis has no 0 Hz
-    q, p = report.H_full.shape[1:]
+    q, p = report.H_rom.shape[1:]
     grid = ax is None and q * p <= FRF_GRID_MAX
     if grid:
         from matplotlib.figure import Figure
@@ -353,13 +353,14 @@ def plot_check_frf(report, ax=None):
         for j in range(p):
             a = axes[i, j]
             first = (i, j) == (0, 0)
-            a.loglog(
-                f[pos],
-                np.abs(report.H_full[pos, i, j]),
-                "k-",
-                lw=1.2,
-                label="full" if first or grid else None,
-            )
+            if report.H_full is not None:
+                a.loglog(
+                    f[pos],
+                    np.abs(report.H_full[pos, i, j]),
+                    "k-",
+                    lw=1.2,
+                    label="full" if first or grid else None,
+                )
             a.loglog(
                 f[pos],
                 np.abs(report.H_rom[pos, i, j]),
@@ -377,7 +378,10 @@ def plot_check_frf(report, ax=None):
     axes[0, 0].legend(fontsize=8)
     what = f"{q} x {p} pairs" + ("" if grid else ", overlaid")
     axes[0, 0].figure.suptitle(
-        f"FRF, undamped: N = {report.n_full} vs N_r = {report.n_r} ({what})", fontsize=10
+        f"FRF, undamped: N = {report.n_full} vs N_r = {report.n_r} ({what}"
+        + ("" if report.H_full is not None else "; full FRF not solved")
+        + ")",
+        fontsize=10,
     )
     return axes[0, 0]
 

@@ -84,7 +84,11 @@ def _check(p: argparse.ArgumentParser):
     p.add_argument("--k", type=int, default=10, help="modes to compare (default 10)")
     p.add_argument("--n-freq", type=int, default=200, help="FRF samples (default 200)")
     p.add_argument("--band-hz", metavar="LO,HI", help="FRF band [Hz] (default 0-1.5 f_k)")
-    p.add_argument("--no-full", action="store_true", help="skip the full eigen-solve")
+    p.add_argument(
+        "--no-full",
+        action="store_true",
+        help="skip the full eigen-solve and FRF solves (the certified bound remains)",
+    )
     p.add_argument(
         "--sturm",
         action="store_true",
