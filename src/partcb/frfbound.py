@@ -321,9 +321,14 @@ def _spectrum(
     old = (rom_info or {}).get("certificate", {}).get("sturm")
     if old is not None and old.get("passed"):
         tries.append(SturmResult.from_dict(old))
-    for n in dict.fromkeys([n_r - 1, n_r // 2, 1]):
-        if n >= 1:
-            tries.append(n)
+    # shifts where the count can pass: after a mode n whose next certified interval starts
+    # clearly above it (a double or close pair, common in symmetric structures, cannot be
+    # split); the highest such n first, then the widest gap
+    if n_r >= 2:
+        ratio = first["lower"][1:] / np.maximum(theta[:-1], np.finfo(float).tiny)
+        gapped = [int(n) for n in np.flatnonzero(ratio > 1.02)[::-1] + 1]
+        widest = int(np.argmax(ratio)) + 1
+        tries += list(dict.fromkeys(gapped[:2] + [widest]))
     for t in tries:
         if isinstance(t, SturmResult):
             res = t

@@ -1,0 +1,77 @@
+"""Cost of the certified FRF bound against the ROM build on the lattices of scaling.py.
+
+Builds the lattice of ``benchmarks/scaling.py`` (default ~1e5 DOF, N_r ~ 100), the ROM
+(``partcb.reduce``, T kept), then the certified FRF bound over 1000 frequencies up to
+1.2 x the 10th reduced frequency (modal damping 0.02), and prints both times, the
+bound's stages (the one block solve and the Sturm count, then the per-frequency work)
+and the ratio. Finally ``check_rom(..., full=False)`` writes check.json and the figures
+with no full FRF solve. Times are wall-clock on whatever else runs on the machine.
+
+    PYTHONPATH=src python benchmarks/frf_bound_scaling.py --size 1e5 --out /tmp/chk1e5
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from scaling import N_MODES_TOTAL, build_case, default_subdomains, make_partition, spread_modes
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--size", type=float, default=1e5)
+    ap.add_argument("--n-freq", type=int, default=1000)
+    ap.add_argument("--out", help="also run check_rom(full=False) and write its files here")
+    args = ap.parse_args()
+
+    from partcb.check import check_rom
+    from partcb.frfbound import _galerkin_bound, residual_data
+    from partcb.methods import reduce
+    from partcb.report import write_check
+
+    model, shape = build_case(args.size)
+    part = make_partition(model, default_subdomains(model.n_dof))
+    n_modes = spread_modes(N_MODES_TOTAL, part.n_subdomains)
+    t0 = time.perf_counter()
+    rom = reduce(model, partition=part, n_modes=n_modes)
+    t_build = time.perf_counter() - t0
+    wmax = 1.2 * np.sqrt(rom.omega2[9])
+    omega = np.linspace(0, wmax, args.n_freq)
+    t0 = time.perf_counter()
+    d = residual_data(model, rom, xi=0.02)
+    t_solve = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    bound, _, G_r, _ = _galerkin_bound(d, omega)
+    t_freq = time.perf_counter() - t0
+    t_bound = t_solve + t_freq
+    print(f"uptime: {os.getloadavg()} (load average; the machine is shared)")
+    print(
+        f"model: lattice {shape}, N = {model.n_dof}, N_r = {rom.n_r}, "
+        f"{part.n_subdomains} subdomains"
+    )
+    print(f"ROM build (partcb.reduce):             {t_build:8.2f} s")
+    print(f"FRF bound, block solve + Sturm count:  {t_solve:8.2f} s")
+    print(f"FRF bound, {omega.size} frequencies:          {t_freq:8.2f} s")
+    print(f"FRF bound total / ROM build:           {t_bound / t_build:8.1%}")
+    print(f"Sturm count: {d.sturm}")
+    rel = bound.reshape(omega.size, -1).max(1) / np.abs(G_r).reshape(omega.size, -1).max(1)
+    print(f"bound / max|G_r|: median {np.median(rel):.2e}, max {rel.max():.2e}")
+    if args.out:
+        t0 = time.perf_counter()
+        rep = check_rom(model, rom, full=False, xi=0.02)
+        files = write_check(rep, args.out)
+        print(
+            f"check_rom(full=False) + files: {time.perf_counter() - t0:.1f} s -> "
+            + ", ".join(str(f) for f in files)
+        )
+        print(rep.bound_summary())
+
+
+if __name__ == "__main__":
+    main()
