@@ -42,7 +42,7 @@ def main() -> None:
     part = Partition.from_sets(pt.subdomains, n)
     print(f"{'ROM':<14}{'outputs':<12}{'covers':>7}{'median':>9}{'max':>9}{'min':>9}")
     for io_name, model in (("model's", base), ("4x4 coll.", collocated)):
-        for name, tol in (("SRM34", None), ("SRM34 refined", 1e-10)):
+        for name, tol in (("SRM34", 0), ("SRM34 refined", 1e-10)):
             rom = partcb.reduce(model, partition=part, n_modes=[10, 20], tol=tol)
             wmax = 1.2 * np.sqrt(rom.omega2[9])
             omega = np.linspace(wmax / 400, wmax, 400)

@@ -11,11 +11,11 @@ import partcb
 from partcb import ModelError
 from partcb import check as chk
 from partcb.check import check_rom, default_io
+from partcb.frfplots import plot_check_frf as plot_frf
 from partcb.io import load_rom, save_rom
 from partcb.linalg import dense_modes
 from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
-from partcb.plots import plot_check_frf as plot_frf
 from partcb.plots import plot_mac
 from partcb.report import write_check
 from partcb.rom import Basis, project

@@ -11,10 +11,10 @@ import partcb
 from partcb.compare import method_options
 from partcb.errors import CertificateError
 from partcb.frfbound import frf_error_bound, rayleigh_coefficients, rho_global
+from partcb.linalg import dense_modes
 from partcb.methods import reduce
 from partcb.partition import Partition
 from partcb.rom import Basis, project
-from partcb.linalg import dense_modes
 
 GALERKIN = ["partitioned", "partitioned_refined", "modal", "modal_static", "guyan", "craig_bampton"]
 
@@ -82,8 +82,8 @@ def test_bound_never_below_the_true_error(
         opts = method_options(method, size, model, partition=part, retained=retained)
         if isinstance(opts, str):
             return
-        if method == "partitioned_refined":
-            opts["tol"] = 1e-8
+        if method in ("partitioned", "partitioned_refined"):
+            opts["tol"] = 1e-8 if method == "partitioned_refined" else 0  # 0: paper's basis
         rom = reduce(model, "partitioned" if method == "partitioned_refined" else method, **opts)
     top = np.sqrt(rom.omega2[min(4, rom.n_r - 1)])
     omega = np.concatenate([[0.0], np.linspace(0.02, 1.5, 60) * top, np.sqrt(rom.omega2[:5])])
@@ -108,7 +108,7 @@ def test_paper_truss_targets():
     model = pt.model
     part = Partition.from_sets(pt.subdomains, model.n_dof)
     medians = {}
-    for tol in (None, 1e-10):
+    for tol in (0, 1e-10):
         rom = reduce(model, partition=part, n_modes=[10, 20], tol=tol)
         wmax = 1.2 * np.sqrt(rom.omega2[9])
         omega = np.linspace(wmax / 400, wmax, 400)
@@ -116,7 +116,7 @@ def test_paper_truss_targets():
         above = true > 1e3 * np.finfo(float).eps * np.abs(fb.g_r).max()
         medians[tol] = float(np.median(fb.bound[above] / true[above]))
         assert fb.sturm is not None and fb.sturm["passed"]
-    assert medians[None] <= 10
+    assert medians[0] <= 10
     # refined: the residuals are 1e-10, the bound is then the ROM's damping misfit on
     # its unrefined top modes (measured 40x the true error)
     assert medians[1e-10] <= 60

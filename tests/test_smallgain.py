@@ -21,7 +21,7 @@ def _setup(seed, method):
         rom = reduce(model, "modal_static", n_modes=10)
     else:
         part = Partition((np.arange(20) * 2) // 20)
-        rom = reduce(model, partition=part, n_modes=[5, 5], tol=1e-10 if method else None)
+        rom = reduce(model, partition=part, n_modes=[5, 5], tol=method or 0)
     return model, rom, reference(model, xi=XI)
 
 

@@ -13,7 +13,7 @@
   ``K - omega^2 M``) vs reduced (the modal form of Eq. 18), sampled over a band.
 
 Results are a frozen `CheckReport` with `CheckReport.to_markdown` and
-`CheckReport.to_dict`; `partcb.plots.plot_check_frf` and `partcb.plots.plot_mac` draw
+`CheckReport.to_dict`; `partcb.frfplots.plot_check_frf` and `partcb.plots.plot_mac` draw
 it, `partcb.report.write_check` writes all of it to a folder.
 """
 
@@ -26,12 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import CertificateError
-from .frfbound import FRFBound, frf_error_bound
+from .frfbound import FRFBound
+from .frfevidence import bound_evidence, bound_summary, frequency_grid, off_resonance
 from .linalg import is_rigid, lowest_modes, mass_shift
-from .methods.modal import DEFAULT_XI
 from .model import ModelError, StructuralModel, collocated_outputs
-from .response import FULL_DENSE_MAX, ModalSystem, frf_full, frf_modal, full_modes, mac
+from .response import ModalSystem, frf_full, frf_modal, mac
 from .rom import ReducedModel
 from .validate import integer, real
 
@@ -190,24 +189,7 @@ class CheckReport:
 
     def bound_summary(self) -> str | None:
         """One line on the certified FRF error bound (None if there is none)."""
-        fb = self.frf_bound
-        if fb is None:
-            return None
-        rel = fb.max_bound.max() / max(fb.g_max.max(), np.finfo(float).tiny)
-        line = (
-            f"certified FRF error bound ({fb.damping}; {fb.omega.size} frequencies "
-            f"{fb.omega[0] / (2 * np.pi):.4g}-{fb.omega[-1] / (2 * np.pi):.4g} Hz): "
-            f"max over pairs and band {fb.max_bound.max():.2e} ({rel:.1e} of max |G_r|), "
-            f"H-inf over the samples {fb.hinf:.2e}"
-        )
-        t = self.frf_bound_true
-        if t is not None:
-            covered = bool(np.all(t <= fb.bound + self.frf_bound_ref_floor))
-            line += (
-                f"; dense true error max {t.max():.2e}, covered everywhere (to the dense "
-                f"reference's round-off): {covered}"
-            )
-        return line
+        return bound_summary(self.frf_bound, self.frf_bound_true, self.frf_bound_ref_floor)
 
     def to_markdown(self) -> str:
         """The report as a markdown table plus a few summary lines."""
@@ -287,21 +269,6 @@ def default_io(model: StructuralModel, retained: np.ndarray) -> StructuralModel:
     return collocated_outputs(model.with_(**changes) if changes else model)
 
 
-def _off_resonance(w: np.ndarray, res: np.ndarray, rel: float = 5e-3) -> np.ndarray:
-    # an undamped FRF is infinite at a resonance: move samples that come too close
-    res = np.sort(res[res > 0])
-    if res.size == 0:
-        return w
-    w = w.copy()
-    for _ in range(3):
-        idx = np.clip(np.searchsorted(res, w), 1, res.size) - 1
-        for cand in (idx, np.minimum(idx + 1, res.size - 1)):
-            r = res[cand]
-            close = np.abs(w - r) < rel * r
-            w[close] = np.where(w[close] < r[close], r[close] * (1 - rel), r[close] * (1 + rel))
-    return w
-
-
 def check_rom(
     model: StructuralModel,
     rom,
@@ -333,8 +300,8 @@ def check_rom(
         FRF band [Hz]; default 0 to 1.5 x the k-th reduced frequency (from a small
         positive frequency if there are rigid-body modes).
     full : bool
-        Solve the full eigenproblem and the full FRF (both skipped anyway above
-        `FULL_EIG_MAX` DOF; the certified FRF bound needs neither).
+        Solve the full eigenproblem (skipped anyway above `FULL_EIG_MAX` DOF) and the
+        full FRF (the certified FRF bound needs neither).
     solver : str
         Factorization back end of the full eigen-solve.
     sturm : bool
@@ -346,8 +313,7 @@ def check_rom(
         Modal damping ratio of the certified FRF bound (default: the ROM's ``xi`` if
         positive, else `partcb.methods.modal.DEFAULT_XI`).
     bound : bool
-        Compute the certified FRF error bound (`partcb.frfbound.frf_error_bound`; it
-        needs the ROM's ``T`` and works at every size: no full FRF solve).
+        Compute the certified FRF error bound (`partcb.frfbound`; needs ``T``, any size).
 
     Returns
     -------
@@ -355,12 +321,11 @@ def check_rom(
 
     Notes
     -----
-    Both sampled FRFs are undamped (``C`` and the modal ``xi`` are ignored) so that the
-    comparison measures the basis alone; samples are log-spaced, with a ladder of extra
-    samples on each side of every reduced resonance, all moved off the resonances of
-    both models by 0.5 %. The certified bound is of the damped FRF (the model's C where
-    it is Rayleigh, plus ``xi`` on every mode), at the same samples plus the reduced
-    resonances themselves. The low-frequency error (below half the first
+    Both sampled FRFs are undamped (``C`` and ``xi`` ignored): the comparison measures the
+    basis alone; samples are log-spaced with a ladder at every reduced resonance
+    (`partcb.frfevidence.frequency_grid`), moved 0.5 % off the resonances of both models.
+    The certified bound is of the damped FRF (Rayleigh C plus ``xi``), at the same
+    samples plus the reduced resonances. The low-frequency error (below half the first
     elastic frequency) is where a missing static correction or a wrong ``T'B0`` shows.
     """
     n_freq = integer(n_freq, "n_freq (FRF samples)", minimum=1)
@@ -472,7 +437,7 @@ def check_rom(
                 raise ModelError(f"the FRF band must satisfy 0 <= low < high, got {band_hz}")
         res = [f_rom] + ([f_full] if f_full is not None else [])
         freq_hz = np.unique(
-            _off_resonance(frequency_grid(lo, hi, int(n_freq), f_rom), np.concatenate(res))
+            off_resonance(frequency_grid(lo, hi, int(n_freq), f_rom), np.concatenate(res))
         )
         # samples moved onto one another: one of them is enough
         freq_hz = freq_hz[np.r_[True, np.diff(freq_hz) > 1e-9 * freq_hz[1:]]]
@@ -482,35 +447,22 @@ def check_rom(
         undamped = dataclasses.replace(io_model, C=None)
         sys = ModalSystem(omega2, Phi.T @ B_red, S1_red @ Phi, S2_red @ Phi)
         H_r = frf_modal(sys, omega, 0.0)
-        if full and model.n_dof <= FULL_EIG_MAX:
+        if full:
             H_f = frf_full(undamped, omega, solver=solver, progress=progress)
             num = np.linalg.norm((H_r - H_f).reshape(len(omega), -1), axis=1)
             den = np.linalg.norm(H_f.reshape(len(omega), -1), axis=1)
             frf_err = num / np.where(den > 0, den, 1.0)
         else:
             notices.append(
-                "full FRF solves skipped"
-                + (f" ({model.n_dof} DOF > {FULL_EIG_MAX})" if full else " (full=False)")
-                + ": the certified FRF bound is the evidence"
+                "full FRF solves skipped (full=False): the certified bound is the evidence"
             )
 
     fb = fb_true = ref_floor = None
     if bound and freq_hz.size and T is not None:
-        xi_b = xi if xi is not None else (float(np.max(rom.xi)) or DEFAULT_XI)
-        res_in = f_rom[(f_rom >= freq_hz[0]) & (f_rom <= freq_hz[-1])]
-        omega_b = 2 * np.pi * np.unique(np.concatenate([freq_hz, res_in]))
-        try:
-            fb = frf_error_bound(io_model, rom, omega_b, xi=xi_b, solver=solver)
-        except (CertificateError, ModelError) as exc:
-            notices.append(f"no certified FRF bound: {exc}")
-        if fb is not None and full and model.n_dof <= FULL_DENSE_MAX:
-            G_ref, ref_floor = _dense_frf(io_model, fb)
-            fb_true = np.abs(G_ref - fb.g_r)
-        elif fb is not None:
-            notices.append(
-                f"the damped full FRF is not solved above {FULL_DENSE_MAX} DOF (or without "
-                "the full solve): the certified bound is the evidence"
-            )
+        fb, fb_true, ref_floor, more = bound_evidence(
+            io_model, rom, freq_hz, f_rom, xi=xi, dense=full, solver=solver
+        )
+        notices += more
     bound = getattr(rom, "error_bound", None)
     sturm_res = None
     if sturm:
@@ -541,41 +493,3 @@ def check_rom(
         frf_bound_true=fb_true,
         frf_bound_ref_floor=ref_floor,
     )
-
-
-def frequency_grid(lo: float, hi: float, n: int, resonances: np.ndarray) -> np.ndarray:
-    """FRF samples [Hz]: ``n`` log-spaced in the band, plus a ladder at every resonance.
-
-    A lower end of 0 starts the log grid at ``hi / 1000`` (with 0 itself as a sample).
-    Each resonance inside the band gets samples at ``f (1 +- d)``, ``d`` = 0.5, 1.5 and
-    4 % (the peaks of a lightly damped FRF are that narrow).
-    """
-    start = lo if lo > 0 else hi / 1000
-    grid = np.geomspace(start, hi, max(n, 2))
-    r = np.asarray(resonances, dtype=float)
-    r = r[(r > start) & (r < hi)]
-    ladder = np.array([0.005, 0.015, 0.04])
-    extra = np.concatenate([r * (1 - ladder[:, None]), r * (1 + ladder[:, None])]).ravel()
-    extra = extra[(extra >= start) & (extra <= hi)]
-    out = np.unique(np.concatenate([grid, extra] + ([[0.0]] if lo == 0 else [])))
-    return out
-
-
-def _dense_frf(model: StructuralModel, fb: FRFBound) -> tuple[np.ndarray, np.ndarray]:
-    """The complete model's FRF at ``fb.omega`` with the bound's damping (dense modes).
-
-    Returns the FRF and its round-off (``N eps`` times the sum of the terms' magnitudes,
-    plus the eigenvectors' own ``N eps`` relative error).
-    """
-    lam, Phi = full_modes(model)
-    a, b = fb.rayleigh or (0.0, 0.0)
-    g = np.asarray((model.B0.T @ Phi).T)
-    c1 = np.asarray(model.S1 @ Phi)
-    c2 = np.zeros_like(c1) if model.S2 is None else np.asarray(model.S2 @ Phi)
-    w = fb.omega[:, None]
-    lam_c = np.clip(lam, 0, None)
-    d = lam - w**2 + 1j * w * (2 * fb.xi * np.sqrt(lam_c) + a + b * lam)
-    c = c1[None] + 1j * w[:, :, None] * c2[None]
-    G = np.einsum("wqn,wn,np->wqp", c, 1 / d, g)
-    mag = np.einsum("wqn,wn,np->wqp", np.abs(c), 1 / np.abs(d), np.abs(g))
-    return G, 2 * lam.size * np.finfo(float).eps * mag

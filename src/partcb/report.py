@@ -8,9 +8,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from .check import CheckReport
+from .frfplots import plot_check_frf, plot_frf_bound
 from .io.common import jsonable
 from .methods import METHOD_NAMES
-from .plots import compare_figures, plot_check_frf, plot_frf_bound, plot_mac
+from .plots import compare_figures, plot_mac
 
 __all__ = [
     "fmt",
