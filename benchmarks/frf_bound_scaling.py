@@ -27,6 +27,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--size", type=float, default=1e5)
     ap.add_argument("--n-freq", type=int, default=1000)
+    ap.add_argument("--tol", type=float, default=0.0, help="refinement (0: the paper's basis)")
     ap.add_argument("--out", help="also run check_rom(full=False) and write its files here")
     args = ap.parse_args()
 
@@ -39,7 +40,7 @@ def main() -> None:
     part = make_partition(model, default_subdomains(model.n_dof))
     n_modes = spread_modes(N_MODES_TOTAL, part.n_subdomains)
     t0 = time.perf_counter()
-    rom = reduce(model, partition=part, n_modes=n_modes)
+    rom = reduce(model, partition=part, n_modes=n_modes, tol=args.tol)
     t_build = time.perf_counter() - t0
     wmax = 1.2 * np.sqrt(rom.omega2[9])
     omega = np.linspace(0, wmax, args.n_freq)

@@ -301,7 +301,7 @@ def test_reduce_check_and_check_command(tmp_path, mtx, capsys):
         capsys,
     )
     assert rc == 0, err
-    assert "no basis T" in text and "FRF (undamped, 20 samples" in text
+    assert "no basis T" in text and "FRF (undamped, " in text  # 20 log samples + resonance ladders
 
 
 # ------------------------------------------------------------------ bad input
