@@ -13,6 +13,8 @@ theme:
 nav:
   - Home: index.md
   - Command line: cli.md
+  - Python API: python-api.md
+  - Control-grade evidence: evidence.md
   - The paper, reproduced: paper.md
   - Scale and cluster: cluster.md
   - Theory: theory.md
