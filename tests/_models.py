@@ -1,4 +1,4 @@
-"""Small models shared by the issue-3 tests (free-free truss beams)."""
+"""Small free-free truss beams shared by several test modules."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Mode budget rules (issue 3, item 3): explicit, total by frequency, band below factor x fmax."""
+"""``partcb.methods.budget``: the mode budget rules (explicit counts, a total taken by
+frequency, a band below factor x fmax) against a dense reference."""
 
 import numpy as np
 import pytest
@@ -64,7 +65,7 @@ def test_band_picks_exactly_the_modes_below_the_cut(setup, sparse, monkeypatch):
     assert "band" in format_budget(b) and str(sum(want)) in format_budget(b)
 
 
-def test_band_factor_and_cap(setup):
+def test_band_factor_widens_the_cut_and_the_cap_keeps_the_lowest(setup):
     model, part, retained, ref = setup
     fmax = _cut_between(ref, 15)
     wide = budget_band(model, part, retained, fmax / 2, factor=2 * DEFAULT_FMAX_FACTOR)
@@ -95,7 +96,7 @@ def test_total_picks_the_globally_lowest(setup, total, sparse, monkeypatch):
     assert b.cutoff_hz == pytest.approx(np.sqrt(top) / (2 * np.pi), rel=1e-9)
 
 
-def test_total_and_explicit_errors(setup):
+def test_impossible_totals_and_explicit_counts_are_refused(setup):
     model, part, retained, _ = setup
     n_o = part.sizes - np.bincount(part.subdomain[retained], minlength=3)
     with pytest.raises(ModelError, match="cannot keep"):

@@ -1,4 +1,4 @@
-"""Certified eigenvalue bounds and the Sturm count (issue 9, item 3)."""
+"""``partcb.certify``: certified eigenvalue error bounds and the Sturm count check."""
 
 import numpy as np
 import pytest
@@ -174,7 +174,7 @@ def test_inertia_matches_dense_on_every_backend(solver):
     assert n_pos == model.n_dof - 21
 
 
-def test_sturm_shift_refuses_nonsense():
+def test_sturm_shift_refuses_a_mode_count_out_of_range():
     with pytest.raises(CertificateError):
         sturm_shift(np.array([1.0, 2.0]), np.array([1.0, 2.0]), 0)
 
@@ -219,7 +219,7 @@ def _chain(n: int, k: float = 1e4):
 
 @pytest.mark.parametrize("n_target", [5, 6])
 def test_sturm_passes_at_a_double_eigenvalue_two_chains(n_target):
-    """Issue 15 item 2: two identical 150-mass chains, a target ending inside a double.
+    """Two identical 150-mass chains, a target ending inside a double.
 
     The shift used to land between the two members of the double eigenvalue 5/6, and the
     count reported one exact mode missing although the ROM had both.

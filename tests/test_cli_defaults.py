@@ -1,4 +1,4 @@
-"""The CLI's defaults are the library's named constants, not literals of their own."""
+"""``partcb.cli``: the CLI's defaults are the library's named constants, not literals."""
 
 from partcb.cli import build_parser
 from partcb.methods.modal import DEFAULT_XI

@@ -1,4 +1,5 @@
-"""One damping rule for every method: modal ratios xi add to the projected viscous C.
+"""``partcb.rom.modal_damping``, one damping rule for every method: modal ratios xi add
+to the projected viscous C.
 
 With every mode kept a ROM is the model it came from, so its FRF must equal the full
 damped FRF of ``M s^2 + (C + C_xi) s + K``, with ``C_xi`` the modal damping of the
@@ -69,7 +70,7 @@ ALL_MODES = {
 }
 
 
-def test_every_method_is_covered():
+def test_every_registered_method_is_covered():
     assert set(ALL_MODES) == set(METHOD_NAMES)
 
 

@@ -1,4 +1,5 @@
-"""Model and ROM files: round trips in every format, the ANSYS example, bad files refused."""
+"""``partcb.io``: model and ROM files round trip in every format, the ANSYS example
+reads, bad files are refused."""
 
 from __future__ import annotations
 
@@ -182,7 +183,7 @@ def test_mat73_as_matlab_writes_it(tmp_path, truss):
     assert_same_labels(truss, back)
 
 
-def test_plain_npz_files(tmp_path, truss):
+def test_plain_and_scipy_sparse_npz_files_are_read(tmp_path, truss):
     # Any .npz of plain arrays works too, and a scipy.sparse.save_npz file is one matrix.
     f = tmp_path / "plain.npz"
     np.savez(f, k=truss.K.toarray(), m=truss.M.toarray())
@@ -413,7 +414,7 @@ def test_wrong_extension_unknown_extension_and_missing_files(tmp_path, truss):
         load_model(f)
 
 
-def test_missing_variables(tmp_path, truss):
+def test_missing_matrices_are_named_in_the_error(tmp_path, truss):
     f = tmp_path / "only_k.mat"
     sio.savemat(f, {"K": truss.K, "X": truss.M})
     with pytest.raises(ModelFileError, match=r"only_k\.mat: no mass matrix \(looked for M, MAA"):
@@ -474,7 +475,7 @@ def test_failed_save_leaves_no_file(tmp_path, truss, rom, monkeypatch):
     assert [p.name for p in tmp_path.iterdir()] == ["model.npz"]
 
 
-def test_unknown_output_format(tmp_path, truss):
+def test_unknown_output_format_and_folder_write_nothing(tmp_path, truss):
     with pytest.raises(ModelFileError, match="cannot write format 'csv'"):
         save_model(truss, tmp_path / "m.csv")
     with pytest.raises(ModelFileError, match="no such folder"):

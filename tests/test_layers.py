@@ -1,4 +1,6 @@
-"""The package's imports run one way: no cycles, no private name crossing a module border.
+"""The package as a whole (``src/partcb``): its imports run one way, no cycles, no
+private name crossing a module border, no module over the size limit, no back end
+imported outside ``partcb.linalg``.
 
 Every ``import`` in every module of ``src/partcb`` is read with `ast` (module level and
 inside functions alike: a lazy import is still a dependency).

@@ -1,4 +1,5 @@
-"""One logging channel: named ``partcb.*`` loggers, shown on stderr by the CLI's ``-v``."""
+"""Logging across the package and ``partcb.cli``: one channel, named ``partcb.*``
+loggers, shown on stderr by the CLI's ``-v``."""
 
 import logging
 

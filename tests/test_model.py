@@ -1,4 +1,5 @@
-"""Model validation and the truss builder, against hand calculations."""
+"""``partcb.model``, ``partcb.truss`` and ``partcb.partition.Partition``: model
+validation, DOF labels and the truss builder, against hand calculations."""
 
 import numpy as np
 import pytest
@@ -55,7 +56,7 @@ def test_model_is_frozen_and_copies_validate():
     assert m2.S2.shape == (1, 2) and m2.S2.nnz == 0
 
 
-def test_dof_labels_and_retained():
+def test_dof_labels_parse_and_retained_dofs_include_io():
     coords = np.array([[0.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0]])
     model = truss_model(
         coords, np.array([[0, 1], [1, 2], [0, 2]]), E=1.0, A=1.0, rho=1.0, node_ids=[10, 20, 30]
@@ -72,7 +73,7 @@ def test_dof_labels_and_retained():
     assert retained_dofs(m, "0").tolist() == [0, 5, 7]
 
 
-def test_partition_errors():
+def test_overlapping_missing_and_empty_subdomains_are_refused():
     with pytest.raises(ModelError, match="DOF 2 is in subdomain 0 and in subdomain 1"):
         Partition.from_sets([[0, 1, 2], [2, 3]], 4)
     with pytest.raises(ModelError, match="DOF 3 is in no subdomain"):

@@ -1,4 +1,4 @@
-"""The MUMPS-over-MPI back end (issue 11): in one process, and under ``mpirun -n 2``.
+"""``partcb.mpi`` and the MUMPS back end: in one process, and under ``mpirun -n 2``.
 
 References are independent back ends (PARDISO, else SuperLU) on the same model. The
 ``mpirun`` tests run the CLI exactly as a user would and compare the ROM files.
@@ -104,7 +104,7 @@ def test_reduced_model_matches_reference(lattice):
     assert _rel(rom.K_red, ref.K_red) < 1e-12
 
 
-def test_indefinite_and_singular_raise(lattice):
+def test_mumps_refuses_indefinite_and_singular_matrices(lattice):
     with pytest.raises(SingularMatrixError, match="negative pivot"):
         linalg.factorize(lattice.K - 3e6 * lattice.M, "mumps", "K - s M")
     free = partcb.lattice_truss(6, 3, 3, clamped=False)

@@ -1,4 +1,5 @@
-"""The paper's experiments: the claims that hold on the reconstructed truss, and the CLI."""
+"""``partcb.paper``: the paper's experiments, the claims that hold on the reconstructed
+truss, and the ``partcb paper`` command."""
 
 import json
 
@@ -14,7 +15,7 @@ def res():
     return run_experiments()
 
 
-def test_eigenvalue_claims(res):
+def test_fig3_eigenvalue_claims_hold(res):
     eig = res["eigenvalues"]
     assert len(eig["full"]) == 84 and len(eig["reduced"]) == 34
     assert np.all(np.diff(eig["full"]) >= 0)
@@ -24,7 +25,7 @@ def test_eigenvalue_claims(res):
     assert max(eig["relerr_lowest10"]) < 1e-2 and min(eig["mac_lowest10"]) > 0.99
 
 
-def test_response_claims(res):
+def test_fig4_srm34_beats_ds34_and_ds_needs_74_modes(res):
     r = res["response"]
     # Fig. 4: SRM34 much more accurate than DS34, and DS needs >= 74 modes to match it
     assert r["eps_srm34"] < 0.1 * r["eps_ds34"]
@@ -32,7 +33,7 @@ def test_response_claims(res):
     assert r["ds_modes_to_match_srm34"] >= 74
 
 
-def test_balance_trend_and_extreme(res):
+def test_fig5_fig6_balance_trend_and_four_mode_extreme(res):
     bal = res["balance"]
     assert [b["n1q"] + b["n2q"] for b in bal] == [30] * 31
     eps = np.array([b["eps_srm"] for b in bal])
@@ -116,7 +117,7 @@ def test_readme_claims_table_matches_a_fresh_run(res):
 
 def test_refined_srm34_beyond_the_paper(res):
     ref = res["refined"]
-    # issue 9's target on the truss: lowest 10 within 1e-8, certified, better step response
+    # refining SRM34 on the truss: lowest 10 within 1e-8, certified, better step response
     assert max(abs(e) for e in ref["relerr_lowest10"]) <= 1e-8
     assert all(
         abs(e) <= b for e, b in zip(ref["relerr_lowest10"], ref["bound_lowest10"], strict=True)

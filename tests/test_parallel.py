@@ -1,4 +1,5 @@
-"""Serial, process-parallel and Dask runs of the subdomain stage give the same ROM."""
+"""``partcb.parallel``: serial, process-parallel and Dask runs of the subdomain stage
+give the same ROM."""
 
 import json
 import logging
@@ -105,7 +106,7 @@ def test_dask_scheduler_address_gives_the_serial_result(case, serial, dask_clust
     _same(basis, project(model, basis, method="partitioned"), serial)
 
 
-def test_bad_executor_arguments():
+def test_bad_jobs_and_dask_arguments_are_refused():
     with pytest.raises(ValueError, match="jobs must be a positive integer"):
         with make_executor(jobs=0):
             pass

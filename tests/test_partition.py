@@ -1,4 +1,4 @@
-"""METIS partitioning, partition files and the partition report (issue 3, item 2)."""
+"""``partcb.partition``: METIS partitioning, partition files and the partition report."""
 
 import numpy as np
 import pytest
@@ -78,14 +78,14 @@ def test_node_graph_matches_dense_reference(lattice):
     assert np.all(vw == 3)
 
 
-def test_metis_without_node_numbers(lattice):
+def test_metis_without_node_numbers_partitions_dofs(lattice):
     bare = StructuralModel(K=lattice.K, M=lattice.M)  # each DOF is its own vertex
     part = metis_partition(bare, 3)
     _check_valid(part, bare, 3)
     assert np.array_equal(part.subdomain, metis_partition(bare, 3).subdomain)
 
 
-def test_metis_limits(lattice):
+def test_metis_one_part_and_too_many_or_zero_parts(lattice):
     assert np.all(metis_partition(lattice, 1).subdomain == 0)
     with pytest.raises(ModelError, match="subdomain would be empty"):
         metis_partition(lattice, 64)  # 63 free nodes (9 of 72 clamped)
@@ -93,7 +93,7 @@ def test_metis_limits(lattice):
         metis_partition(lattice, 0)
 
 
-def test_report_matches_independent_count(lattice):
+def test_report_boundary_and_sizes_match_an_independent_count(lattice):
     part = metis_partition(lattice, 3)
     rep = partition_report(part, lattice)
     K = lattice.K.toarray()
@@ -108,7 +108,7 @@ def test_report_matches_independent_count(lattice):
 
 
 # ---------------------------------------------------------------- partition files
-def test_read_node_file(tmp_path, lattice):
+def test_read_node_partition_file_one_based(tmp_path, lattice):
     nodes = np.unique(lattice.dof_nodes)
     want = (np.arange(nodes.size) * 3) // nodes.size
     f = tmp_path / "p.csv"
@@ -152,7 +152,7 @@ def test_read_dof_file_with_labels_and_vectors(tmp_path, lattice):
         ("1\n2\n", "2 entries"),
     ],
 )
-def test_partition_file_errors(tmp_path, lattice, text, match):
+def test_bad_partition_file_line_names_the_file(tmp_path, lattice, text, match):
     f = tmp_path / "p.csv"
     f.write_text(text)
     with pytest.raises(ModelError, match=match) as info:
@@ -160,14 +160,14 @@ def test_partition_file_errors(tmp_path, lattice, text, match):
     assert "p.csv" in str(info.value)
 
 
-def test_partition_file_empty_subdomain(tmp_path, lattice):
+def test_partition_file_with_an_empty_subdomain_is_refused(tmp_path, lattice):
     sub = np.where(np.arange(lattice.n_dof) < 100, 0, 2)  # no subdomain 1
     np.save(tmp_path / "gap.npy", sub)
     with pytest.raises(ModelError, match="gap.npy: subdomain 1 is empty"):
         read_partition_file(tmp_path / "gap.npy", lattice)
 
 
-def test_partition_file_corrupt(tmp_path, lattice):
+def test_corrupt_or_float_partition_npy_is_refused(tmp_path, lattice):
     (tmp_path / "bad.npy").write_bytes(b"\x93NUMPY garbage")
     with pytest.raises(ModelError, match="bad.npy: cannot read"):
         read_partition_file(tmp_path / "bad.npy", lattice)
@@ -176,12 +176,12 @@ def test_partition_file_corrupt(tmp_path, lattice):
         read_partition_file(tmp_path / "float.npy", lattice)
 
 
-def test_report_size_mismatch(lattice):
+def test_report_refuses_a_partition_of_another_size(lattice):
     with pytest.raises(ModelError, match="covers"):
         partition_report(Partition(np.zeros(5, int)), lattice)
 
 
-def test_disconnected_graph_partitions():
+def test_metis_splits_a_disconnected_graph_without_empty_parts():
     # two separate blocks: METIS must still split without an empty part
     K = sp.block_diag([sp.diags([2.0] * 6) - sp.eye(6, k=1) - sp.eye(6, k=-1)] * 2).tocsr()
     model = StructuralModel(K=K, M=sp.eye(12).tocsr())

@@ -1,4 +1,5 @@
-"""Every example of the README and the CLI guide runs as written (examples are tests too).
+"""The documentation: every example of the README and the CLI guide runs as written
+(examples are tests too).
 
 The Python blocks of README.md run as they are; the ``partcb ...`` commands of the shell
 blocks of README.md and docs/cli.md run in order, page by page, in a fresh folder.

@@ -1,4 +1,5 @@
-"""`partcb.reduce` is what `partcb reduce` runs: the same budgets give the same ROM."""
+"""``partcb.methods.reduce`` (``partcb.reduce``) is what ``partcb reduce`` runs: the same
+budgets give the same ROM."""
 
 import re
 
@@ -92,7 +93,7 @@ def test_method_records_are_the_one_list():
 
 
 def test_the_defaults_are_the_clis(truss_files, tmp_path):
-    """Issue 15 item 6: ``reduce(model, n_modes=40)`` is ``partcb reduce --modes 40``.
+    """``reduce(model, n_modes=40)`` is ``partcb reduce --modes 40``.
 
     No partition (the CLI's default: one subdomain), no tol (the CLI refines to 1e-6):
     the same ROM bit for bit.

@@ -1,4 +1,5 @@
-"""Analytic Duhamel responses against numerical simulation, and the error measures."""
+"""``partcb.response``: analytic Duhamel responses against numerical simulation, and
+the error measures."""
 
 import numpy as np
 import pytest
@@ -67,7 +68,7 @@ def test_single_oscillator_closed_form():
     assert np.allclose(modal_response(sysv, t, kind="impulse")[:, 0], np.cos(2 * t), atol=1e-14)
 
 
-def test_damping_ratio_range():
+def test_damping_ratio_of_one_is_refused():
     sys = ModalSystem([1.0], [[1.0]], [[1.0]], [[0.0]])
     with pytest.raises(ModelError):
         modal_response(sys, np.linspace(0, 1, 3), xi=1.0)
@@ -79,7 +80,7 @@ def test_cumulative_error_exact_for_linear():
     assert max_error(3 * t, t) == pytest.approx(4.0)
 
 
-def test_mac_properties():
+def test_mac_is_scale_invariant_bounded_and_identity_for_orthonormal():
     rng = np.random.default_rng(0)
     A = rng.normal(size=(10, 3))
     Mac = mac(A, -2.0 * A)

@@ -1,4 +1,4 @@
-"""Issue 10, item 5: the Python API refuses what the readers and the CLI refuse."""
+"""``partcb.validate``: the Python API refuses what the readers and the CLI refuse."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def model():
         ({"name": 3}, "name must be a string"),
     ],
 )
-def test_model_refuses(model, change, match):
+def test_model_refuses_bad_matrices(model, change, match):
     with pytest.raises(ModelError, match=match):
         model.with_(**change)
 
@@ -63,7 +63,7 @@ def test_complex_and_bool_matrices_refused(model):
         ({"partition": [0, 1]}, "partition must be a Partition"),
     ],
 )
-def test_reduce_refuses(model, kwargs, match):
+def test_reduce_refuses_bad_options(model, kwargs, match):
     kwargs = {"partition": PART, "n_modes": [3, 3], **kwargs}
     with pytest.raises(ModelError, match=match):
         reduce(model, **kwargs)
@@ -99,7 +99,7 @@ def test_state_space_refuses_bad_damping(model, xi, match):
         ({"weights": LQGWeights(q_y=1.0, r_u=1.0)}, None),
     ],
 )
-def test_compare_settings(kwargs, match):
+def test_compare_settings_are_checked(kwargs, match):
     if match is None:
         CompareSettings(**kwargs)
         return
@@ -107,7 +107,7 @@ def test_compare_settings(kwargs, match):
         CompareSettings(**kwargs)
 
 
-def test_compare_sizes_and_weights():
+def test_bad_compare_sizes_and_lqg_weights_are_refused():
     with pytest.raises(ModelError, match="q_y"):
         LQGWeights(q_y=-10)
     for bad in ([0], [-4], [500], [], "4"):

@@ -1,4 +1,5 @@
-"""Issue 10, items 1-2: an indefinite K is refused by every back end; a massless DOF works."""
+"""``partcb.linalg`` back ends and ``partcb.model``: an indefinite K is refused by every
+back end; a massless DOF works; a model without mass is refused."""
 
 from __future__ import annotations
 

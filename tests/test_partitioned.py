@@ -1,4 +1,5 @@
-"""The paper's theorem and the reduced model, against independent references."""
+"""``partcb.methods.partitioned``: the paper's theorem (the fast basis equals the literal
+one) and the reduced model, against independent references."""
 
 import numpy as np
 import pytest
@@ -33,7 +34,7 @@ def _theorem_vs_literal(model, part, n_modes, retained):
     return basis.T, T_lit
 
 
-def test_truss_counts(truss):
+def test_paper_truss_sizes_and_actuators_off_the_boundary(truss):
     pt, part = truss
     assert pt.model.n_dof == 84
     assert len(pt.members) == 91
@@ -94,7 +95,7 @@ def test_theorem_equals_literal_random_spd(seed, consistent):
     n_sub=st.integers(1, 4),
     consistent=st.booleans(),
 )
-def test_theorem_property(seed, n, n_sub, consistent):
+def test_theorem_equals_literal_on_random_partitions(seed, n, n_sub, consistent):
     model = random_model(n=n, seed=seed, consistent_mass=consistent, n_in=1)
     rng = np.random.default_rng(seed)
     labels = np.sort(rng.integers(0, n_sub, n))
@@ -166,7 +167,7 @@ def test_reduced_matrices_are_projections(truss):
     assert np.allclose(rom.Phi.T @ rom.M_red @ rom.Phi, np.eye(rom.n_r), atol=1e-12)
 
 
-def test_deterministic(truss):
+def test_reduce_is_deterministic_across_runs(truss):
     pt, part = truss
     a = reduce(pt.model, partition=part, n_modes=[10, 20])
     b = reduce(pt.model, partition=part, n_modes=[10, 20])
@@ -190,7 +191,7 @@ def test_sparse_eigsh_path_matches_dense():
     assert np.linalg.norm(res) <= 1e-8 * np.linalg.norm(model.K @ V)
 
 
-def test_bad_mode_counts(truss):
+def test_too_many_or_too_few_mode_counts_are_refused(truss):
     from partcb import ModelError
 
     pt, part = truss

@@ -1,4 +1,5 @@
-"""Free-free structures (issue 3, item 4): singular K, singular K_oo, floating subdomains."""
+"""``partcb.methods.partitioned`` on free-free structures: singular K, singular K_oo,
+floating subdomains, exactly rigid modes."""
 
 import warnings
 
@@ -66,13 +67,13 @@ def _check_rom(rom, w_full, V_full, model, *, rtol, mac_min, n_rigid=6):
     return rel
 
 
-def test_full_reference_is_free_free(truss):
+def test_reference_truss_has_six_rigid_modes_and_a_gap(truss):
     model, w, _, _ = truss
     assert np.sum(np.abs(w) < 1e-8 * w.max()) == 6
     assert w[6] > 1.0  # first elastic mode well separated
 
 
-def test_retained_restrain_rigid_motion(truss):
+def test_retained_dofs_that_restrain_rigid_motion_need_no_shift(truss):
     # K is singular but K_oo is not: the retained DOF hold the structure statically
     model, w, V, lab = truss
     basis, rom = _rom(model, _dofs(lab, R321), 2, 30)
@@ -81,7 +82,7 @@ def test_retained_restrain_rigid_motion(truss):
     assert rel.max() < 1e-3
 
 
-def test_retained_leave_k_oo_singular(truss):
+def test_retained_dofs_that_leave_k_oo_singular_are_deflated(truss):
     model, w, V, lab = truss
     basis, rom = _rom(model, _dofs(lab, R3), 2, 30)
     assert basis.info["n_rigid_null"] == 3  # the three rotations about node 0
@@ -89,7 +90,7 @@ def test_retained_leave_k_oo_singular(truss):
     _check_rom(rom, w, V, model, rtol=1e-3, mac_min=0.999)
 
 
-def test_converges_as_modes_are_added(truss):
+def test_free_free_rom_converges_as_modes_are_added(truss):
     model, w, V, lab = truss
     errs = []
     for n_q in (10, 20, 40):
@@ -108,7 +109,7 @@ def test_converges_as_modes_are_added(truss):
 
 
 @pytest.mark.parametrize("sparse", [False, True])
-def test_floating_subdomain(truss, sparse, monkeypatch):
+def test_floating_subdomain_zero_modes_are_dropped(truss, sparse, monkeypatch):
     # one subdomain, three translations retained: k_1^o = K_oo is singular, its three
     # zero-frequency fixed-interface modes duplicate the rigid-body null space of K_oo
     model, w, V, lab = truss
@@ -140,7 +141,7 @@ def twin():
 
 
 @pytest.mark.parametrize(("support", "n_null"), [(R321, 6), (R3, 9)])
-def test_floating_subdomain_among_others(twin, support, n_null):
+def test_floating_subdomain_among_held_ones_is_deflated(twin, support, n_null):
     # subdomain 0 = copy A, held by the retained DOF (3-2-1: k_0^o regular; or a pin:
     # three free rotations); subdomain 1 = copy B, no retained DOF: it floats (k_1^o
     # singular, six zero modes). K_oo has 6 or 9 null vectors (more than the usual 6).
@@ -159,7 +160,7 @@ def test_floating_subdomain_among_others(twin, support, n_null):
     _check_rom(rom, w, V, model, rtol=5e-3, mac_min=0.99, n_rigid=12)
 
 
-def test_error_mode_gives_clear_message(truss):
+def test_free_free_error_mode_refuses_a_singular_k_oo(truss):
     model, _, _, lab = truss
     part = metis_partition(model, 2)
     with pytest.raises(
@@ -171,7 +172,7 @@ def test_error_mode_gives_clear_message(truss):
     partitioned_basis(model, part, [5, 5], retained=_dofs(lab, R321), free_free="error")
 
 
-def test_cli_no_free_free(truss, tmp_path, capsys):
+def test_cli_no_free_free_exits_2_with_one_line(truss, tmp_path, capsys):
     from partcb.io import save_model
 
     model, _, _, _ = truss
@@ -218,7 +219,7 @@ def test_shifted_solve_without_null_space_is_exact(truss):
 
 @pytest.mark.parametrize("retained", [[], ["0:UX", "37:UZ"]])
 def test_rigid_modes_exact_in_a_steel_free_free_rom(retained):
-    """Issue 15 item 4: a stiff free-free structure's rigid-body modes are exactly rigid.
+    """A stiff free-free structure's rigid-body modes are exactly rigid.
 
     A steel truss (E = 2e11, rho = 7800, 5 cm bays): elastic omega^2 ~ 2e6 to 1.5e10, so
     the rigid ones came out at -2.5e-7 .. 1.3e-7 and the state space's A had a real pole
