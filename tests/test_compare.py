@@ -369,7 +369,7 @@ def test_failed_lqg_design_is_a_recorded_skip(small, monkeypatch, tmp_path):
     def fail(*args, **kwargs):
         raise np.linalg.LinAlgError("no stabilising solution")
 
-    monkeypatch.setattr(lqg_mod, "lqg_design", fail)
+    monkeypatch.setattr(lqg_mod, "_riccati", fail)  # every design solves its Riccati here
     res = compare_model(model, [4], methods=["modal"], settings=CompareSettings(xi=XI, n_t=201))
     assert res["reference"]["J_full"] is None
     assert "no stabilising solution" in res["reference"]["J_full_note"]

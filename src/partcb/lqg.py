@@ -1,7 +1,10 @@
 """LQG controllers designed on a ROM and closed on the complete model (scipy CARE).
 
 Both Riccati equations are solved by `scipy.linalg.solve_continuous_are`; python-control
-is not needed.
+is not needed. The cost of a closed loop is a Lyapunov solve in a balanced basis
+(`lqg_cost`), checked before it is reported: on a physically scaled structure (steel,
+``omega`` up to ``1e5`` rad/s) the modal state ``[zeta; zeta']`` spans ten decades and
+a Lyapunov solve in it returns a wrong, even negative, cost.
 """
 
 from __future__ import annotations
@@ -19,6 +22,9 @@ from .validate import real
 __all__ = [
     "LQGWeights",
     "LQG_ERRORS",
+    "LYAPUNOV_RTOL",
+    "J_RATIO_RTOL",
+    "balancing",
     "lqg_design",
     "closed_loop",
     "lqg_cost",
@@ -58,6 +64,27 @@ class LQGWeights:
             real(getattr(self, name), f"the LQG weight {name}", lo=0.0, lo_open=True)
 
 
+def _riccati(A, B, C, weights: LQGWeights, g0: float):
+    """The LQR and Kalman Riccati solutions ``X``, ``P`` of `lqg_design` (scaled output)."""
+    p, q = B.shape[1], C.shape[0]
+    Cs = C / g0
+    # LQR: Q = (q_y / g0^2) C'C = q_y Cs'Cs, R = r_u I
+    X = sla.solve_continuous_are(A, B, weights.q_y * (Cs.T @ Cs), weights.r_u * np.eye(p))
+    # Kalman filter of y_s = y / g0: process noise w at the actuators, sensor noise v
+    # (= v g0^2 on y)
+    P = sla.solve_continuous_are(A.T, Cs.T, weights.w * (B @ B.T), weights.v * np.eye(q))
+    return X, P, Cs
+
+
+def _gains(B, X, P, Cs, weights: LQGWeights, g0: float):
+    K = (B.T @ X) / weights.r_u
+    # the gain on y is that on y_s = y / g0 divided by g0
+    L = (P @ Cs.T) / (weights.v * g0)
+    if not (np.all(np.isfinite(K)) and np.all(np.isfinite(L))):
+        raise np.linalg.LinAlgError("the LQG Riccati solutions are not finite")
+    return K, L
+
+
 def lqg_design(A, B, C, weights: LQGWeights, g0: float):
     """LQR gain ``K`` and Kalman gain ``L`` of an LQG controller (scipy CARE).
 
@@ -88,18 +115,8 @@ def lqg_design(A, B, C, weights: LQGWeights, g0: float):
     numpy.linalg.LinAlgError
         If a Riccati equation has no stabilising solution (to working precision).
     """
-    p, q = B.shape[1], C.shape[0]
-    Cs = C / g0
-    # LQR: Q = (q_y / g0^2) C'C = q_y Cs'Cs, R = r_u I
-    X = sla.solve_continuous_are(A, B, weights.q_y * (Cs.T @ Cs), weights.r_u * np.eye(p))
-    K = (B.T @ X) / weights.r_u
-    # Kalman filter of y_s = y / g0: process noise w at the actuators, sensor noise v
-    # (= v g0^2 on y); the gain on y is that on y_s divided by g0
-    P = sla.solve_continuous_are(A.T, Cs.T, weights.w * (B @ B.T), weights.v * np.eye(q))
-    L = (P @ Cs.T) / (weights.v * g0)
-    if not (np.all(np.isfinite(K)) and np.all(np.isfinite(L))):
-        raise np.linalg.LinAlgError("the LQG Riccati solutions are not finite")
-    return K, L
+    X, P, Cs = _riccati(A, B, C, weights, g0)
+    return _gains(B, X, P, Cs, weights, g0)
 
 
 #: Numerical failures of an LQG design or of its cost, recorded as a skip (not raised).
@@ -116,13 +133,72 @@ def closed_loop(plant, ctrl, K, L, weights: LQGWeights, g0: float):
     return A_cl, B_cl, C_cl
 
 
+#: Largest relative residual ``||A P + P A' + B B'|| / (2 ||A|| ||P|| + ||B B'||)`` of
+#: the closed-loop Lyapunov solve (balanced basis) whose cost `lqg_cost` reports.
+LYAPUNOV_RTOL = 1e-10
+
+#: ``J / J_full`` may fall below 1 (the complete model's controller is optimal) by this
+#: much from round-off; further below, one of the two costs is wrong and is not reported.
+J_RATIO_RTOL = 1e-6
+
+
+def balancing(A: np.ndarray) -> np.ndarray:
+    """Diagonal similarity scaling ``s`` that balances ``A`` (powers of 2, no round-off).
+
+    ``diag(s)^-1 A diag(s)`` has rows and columns of comparable norm
+    (`scipy.linalg.matrix_balance`, no permutation). In the modal state
+    ``[zeta; zeta']`` of a structure with ``omega`` from ``1e2`` to ``1e5`` rad/s the
+    entries of ``A`` span ten decades; balanced, each mode's block is about
+    ``[[0, omega], [-omega, -2 xi omega]]`` (the energy coordinates
+    ``[omega zeta; zeta']``) and a Lyapunov or eigen solve is accurate again.
+    """
+    _, (s, _) = sla.matrix_balance(A, permute=False, separate=True)
+    return s
+
+
 def lqg_cost(A_cl, B_cl, C_cl, poles: np.ndarray | None = None) -> float | None:
-    """LQG cost ``trace(C_cl P C_cl')`` of a closed loop, or None if it is unstable."""
+    """LQG cost ``trace(C_cl P C_cl')`` of a closed loop, or None if it is unstable.
+
+    ``P`` solves ``A_cl P + P A_cl' + B_cl B_cl' = 0``, in the basis `balancing` gives
+    (the cost is basis independent): unbalanced, Bartels-Stewart on the closed loop of
+    a physically scaled structure returns costs wrong by orders of magnitude, even
+    negative. The solution is checked before its cost is returned.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If the Lyapunov residual exceeds `LYAPUNOV_RTOL`, ``P`` is not positive
+        semi-definite (to round-off), or the cost is negative or not finite: no cost
+        is reported rather than a wrong one.
+    """
     poles = np.linalg.eigvals(A_cl) if poles is None else poles
     if poles.real.max() >= 0:
         return None
-    P = sla.solve_continuous_lyapunov(A_cl, -B_cl @ B_cl.T)
-    return float(np.trace(C_cl @ P @ C_cl.T))
+    s = balancing(A_cl)
+    A = A_cl / s[:, None] * s[None, :]
+    B = B_cl / s[:, None]
+    C = C_cl * s[None, :]
+    W = B @ B.T
+    P = sla.solve_continuous_lyapunov(A, -W)
+    P = (P + P.T) / 2
+    res = np.linalg.norm(A @ P + P @ A.T + W) / (
+        2 * np.linalg.norm(A) * np.linalg.norm(P) + np.linalg.norm(W)
+    )
+    if not res <= LYAPUNOV_RTOL:
+        raise np.linalg.LinAlgError(
+            f"the closed-loop Lyapunov solve is inaccurate (relative residual {res:.1e} "
+            f"> {LYAPUNOV_RTOL:.0e}): the LQG cost is not reported"
+        )
+    lam = np.linalg.eigvalsh(P)
+    if lam[0] < -np.sqrt(np.finfo(float).eps) * max(lam[-1], 0.0):
+        raise np.linalg.LinAlgError(
+            f"the closed-loop covariance is indefinite (eigenvalues {lam[0]:.2e} .. "
+            f"{lam[-1]:.2e}): the LQG cost is not reported"
+        )
+    J = float(np.trace(C @ P @ C.T))
+    if not (np.isfinite(J) and J >= 0):
+        raise np.linalg.LinAlgError(f"the LQG cost came out as {J:.3g} (< 0 or not finite)")
+    return J
 
 
 def damping_ratio(p: np.ndarray) -> np.ndarray:
@@ -181,9 +257,11 @@ def closed_loop_check(
         followed to the closed-loop pole it moved to by a one-to-one match; > 0 means
         the controller pumps energy into modes the ROM does not contain; None if there
         are none), ``spill_max_re`` (largest real part among them), ``J`` (LQG cost on
-        the complete model, None if unstable) and ``J_ratio`` = ``J / J_full`` (>= 1;
-        None if unstable or no ``J_full``), ``closed_loop_note`` (None, or why the
-        design failed: then ``closed_loop_stable`` and the other metrics are None), and
+        the complete model, None if unstable) and ``J_ratio`` = ``J / J_full`` (>= 1
+        to `J_RATIO_RTOL`; None if unstable or no ``J_full``), ``closed_loop_note``
+        (None; or why the design failed: then ``closed_loop_stable`` and the other
+        metrics are None; or why the cost is not reported: then ``J`` and
+        ``J_ratio`` are None, the poles and verdicts stand), and
         ``poles`` (closed-loop poles, for plots; not JSON).
     """
     weights = weights or LQGWeights()
@@ -193,9 +271,21 @@ def closed_loop_check(
         K, L = lqg_design(Ar, Br, Cr, weights, ref.g0)
         A_cl, B_cl, C_cl = closed_loop((A, B, C), (Ar, Br, Cr), K, L, weights, ref.g0)
         poles = np.linalg.eigvals(A_cl)
-        J = lqg_cost(A_cl, B_cl, C_cl, poles)
     except LQG_ERRORS as exc:
         return failed_loop(exc)
+    note = None
+    try:  # a cost that cannot be trusted is left out; the poles stand
+        J = lqg_cost(A_cl, B_cl, C_cl, poles)
+    except LQG_ERRORS as exc:
+        J, note = None, "LQG cost not computed: " + " ".join(str(exc).split())
+    ratio = None if (J is None or J_full is None) else J / J_full
+    if ratio is not None and ratio < 1 - J_RATIO_RTOL:
+        # the complete model's controller is the optimum: below it, a cost is wrong
+        note = (
+            f"LQG cost not reported: J / J_full = {ratio:.6g} < 1, below the optimum "
+            "of the complete model's controller, so one of the two costs is inaccurate"
+        )
+        J = ratio = None
     scale = float(np.abs(poles).max())
     max_re = float(poles.real.max())
     # residual modes: full modes no ROM pole is matched to
@@ -214,11 +304,10 @@ def closed_loop_check(
     if moved.any():
         spill = float(np.max(damping_ratio(p_ol[rows[moved]]) - damping_ratio(p_cl[cols[moved]])))
         spill_re = float(np.max(p_cl[cols[moved]].real))
-    ratio = None if (J is None or J_full is None) else J / J_full
     return {
         "cl_max_re": max_re,
         "closed_loop_stable": bool(max_re < 0),
-        "closed_loop_note": None,
+        "closed_loop_note": note,
         "n_residual": int(resid.sum()),
         "spillover": spill,
         "spill_max_re": spill_re,
@@ -231,15 +320,29 @@ def closed_loop_check(
 def full_lqg_cost(ref: Reference, weights: LQGWeights | None = None) -> float:
     """LQG cost of the controller designed on the complete model itself (the optimum).
 
+    The optimal cost follows from the two Riccati solutions (separation principle), in
+    two equivalent forms that must agree: ``J = q_y tr(Cs P Cs') + tr(X P Cs' Cs P) / v``
+    (state weight on the filter error plus the regulated estimate) and
+    ``J = w tr(B' X B) + tr(B' X P X B) / r_u`` (the dual), with ``Cs = C / g0``. No
+    Lyapunov solve of the ``4 N``-state loop is needed.
+
     Raises
     ------
     numpy.linalg.LinAlgError, ArithmeticError, ValueError
-        If the design fails numerically (`compare_model` records that as a note).
+        If the design fails numerically, or the two forms disagree beyond
+        `J_RATIO_RTOL` (`compare_model` records that as a note).
     """
     weights = weights or LQGWeights()
     A, B, C, _ = ref.ss
-    K, L = lqg_design(A, B, C, weights, ref.g0)
-    J = lqg_cost(*closed_loop((A, B, C), (A, B, C), K, L, weights, ref.g0))
-    if J is None:  # pragma: no cover - LQG on the exact plant is stable by separation
-        raise np.linalg.LinAlgError("the LQG loop designed on the complete model is unstable")
+    X, P, Cs = _riccati(A, B, C, weights, ref.g0)
+    _gains(B, X, P, Cs, weights, ref.g0)  # finite gains, the same test as every design
+    XB, PC = X @ B, P @ Cs.T
+    J_filter = weights.q_y * np.trace(Cs @ P @ Cs.T) + np.sum(PC * (X @ PC)) / weights.v
+    J_control = weights.w * np.sum(B * XB) + np.sum(XB * (P @ XB)) / weights.r_u
+    J = float(J_filter)
+    if not (np.isfinite(J) and J > 0 and abs(J_control - J) <= J_RATIO_RTOL * J):
+        raise np.linalg.LinAlgError(
+            f"the complete model's LQG cost is inaccurate: its two Riccati forms give "
+            f"{J_filter:.6g} and {J_control:.6g}"
+        )
     return J
