@@ -2,9 +2,9 @@
 
 A steel lattice of 1 cm cells (omega from 6e4 to 5e5 rad/s, static gain ~3e-8 m/N): the
 modal state ``[zeta; zeta']`` spans ten decades, and a Lyapunov solve in it gave
-negative costs (``J_full = -3.7e6``, the right one is 3.8e5). The references here solve the same closed loop
-in energy coordinates ``[omega zeta; zeta']`` (chosen from the physics, not by the
-package's balancing) and by the eigen-decomposition of the loop.
+negative costs (``J_full = -3.7e6``; it is 3.8e5). The references here solve the same
+closed loop in energy coordinates ``[omega zeta; zeta']`` (chosen from the physics,
+not by the package's balancing) and by the eigen-decomposition of the loop.
 """
 
 import numpy as np
@@ -89,6 +89,7 @@ def test_a_cost_below_the_optimum_is_not_reported(steel, monkeypatch):
     model, ref, J_full = steel
     cost = lqg_mod.lqg_cost
     monkeypatch.setattr(lqg_mod, "lqg_cost", lambda *a: 0.5 * cost(*a))
-    cl = closed_loop_check(reduce(model, "modal", n_modes=10).state_space(ref.xi), ref, J_full=J_full)
+    rom = reduce(model, "modal", n_modes=10)
+    cl = closed_loop_check(rom.state_space(ref.xi), ref, J_full=J_full)
     assert cl["J"] is None and cl["J_ratio"] is None
     assert "J / J_full = 0.96" in cl["closed_loop_note"]  # 1.93 / 2
