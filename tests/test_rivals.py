@@ -173,7 +173,8 @@ def test_balanced_truncation_hsv_and_error_bound():
     hsv_ref = _gramians_hsv(A, B, C)
     rom = reduce(model, "balanced", n_modes=4, xi=xi)
     hsv = np.asarray(rom.info["hsv"])
-    np.testing.assert_allclose(hsv, np.real(control.hsvd(control.ss(A, B, C, D))), rtol=1e-12)
+    # the same HSV as slycot on the unbalanced system (partcb balances first: round-off)
+    np.testing.assert_allclose(hsv, np.real(control.hsvd(control.ss(A, B, C, D))), rtol=1e-10)
     np.testing.assert_allclose(hsv, hsv_ref, rtol=1e-6, atol=1e-9 * hsv[0])
     Ar, Br, Cr, Dr = rom.state_space()
     r = Ar.shape[0]

@@ -15,7 +15,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 
-from .methods.balanced import pole_omega2
+from .methods.balanced import balancing, pole_omega2
 from .metrics import Reference, match_modes
 from .validate import real
 
@@ -24,7 +24,6 @@ __all__ = [
     "LQG_ERRORS",
     "LYAPUNOV_RTOL",
     "J_RATIO_RTOL",
-    "balancing",
     "lqg_design",
     "closed_loop",
     "lqg_cost",
@@ -142,27 +141,13 @@ LYAPUNOV_RTOL = 1e-10
 J_RATIO_RTOL = 1e-6
 
 
-def balancing(A: np.ndarray) -> np.ndarray:
-    """Diagonal similarity scaling ``s`` that balances ``A`` (powers of 2, no round-off).
-
-    ``diag(s)^-1 A diag(s)`` has rows and columns of comparable norm
-    (`scipy.linalg.matrix_balance`, no permutation). In the modal state
-    ``[zeta; zeta']`` of a structure with ``omega`` from ``1e2`` to ``1e5`` rad/s the
-    entries of ``A`` span ten decades; balanced, each mode's block is about
-    ``[[0, omega], [-omega, -2 xi omega]]`` (the energy coordinates
-    ``[omega zeta; zeta']``) and a Lyapunov or eigen solve is accurate again.
-    """
-    _, (s, _) = sla.matrix_balance(A, permute=False, separate=True)
-    return s
-
-
 def lqg_cost(A_cl, B_cl, C_cl, poles: np.ndarray | None = None) -> float | None:
     """LQG cost ``trace(C_cl P C_cl')`` of a closed loop, or None if it is unstable.
 
-    ``P`` solves ``A_cl P + P A_cl' + B_cl B_cl' = 0``, in the basis `balancing` gives
-    (the cost is basis independent): unbalanced, Bartels-Stewart on the closed loop of
-    a physically scaled structure returns costs wrong by orders of magnitude, even
-    negative. The solution is checked before its cost is returned.
+    ``P`` solves ``A_cl P + P A_cl' + B_cl B_cl' = 0``, in the basis that
+    `partcb.methods.balanced.balancing` gives (the cost is basis independent):
+    unbalanced, Bartels-Stewart on the closed loop of a physically scaled structure
+    returns costs wrong by orders of magnitude, even negative. The solution is checked before its cost is returned.
 
     Raises
     ------

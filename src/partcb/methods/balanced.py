@@ -10,6 +10,7 @@ import time
 from concurrent.futures import Executor
 
 import numpy as np
+import scipy.linalg as sla
 
 from ..errors import ModelError, require
 from ..model import StructuralModel
@@ -17,13 +18,27 @@ from ..partition import Partition
 from ..rom import StateSpaceROM
 from .modal import DEFAULT_XI, check_total, full_state_space
 
-__all__ = ["BALANCED_MAX_DOF", "balanced_model", "pole_omega2"]
+__all__ = ["BALANCED_MAX_DOF", "balanced_model", "balancing", "pole_omega2"]
 
 #: Largest model (DOF) balanced truncation is run on: its first-order model has 2N
 #: states and the dense Gramians cost O((2N)^3). Measured here (2 cores, slycot ab09ad
 #: via ``control.balred`` plus ``control.hsvd``): 168 states 1.2 s, 594 states 1.5 s,
 #: 1026 states 5.7 s, 1566 states 23 s.
 BALANCED_MAX_DOF = 1000
+
+
+def balancing(A: np.ndarray) -> np.ndarray:
+    """Diagonal similarity scaling ``s`` that balances ``A`` (powers of 2, no round-off).
+
+    ``diag(s)^-1 A diag(s)`` has rows and columns of comparable norm
+    (`scipy.linalg.matrix_balance`, no permutation). In the modal state
+    ``[zeta; zeta']`` of a structure with ``omega`` from ``1e2`` to ``1e5`` rad/s the
+    entries of ``A`` span ten decades; balanced, each mode's block is about
+    ``[[0, omega], [-omega, -2 xi omega]]`` (the energy coordinates
+    ``[omega zeta; zeta']``) and Lyapunov and Riccati solves are accurate again.
+    """
+    _, (s, _) = sla.matrix_balance(A, permute=False, separate=True)
+    return s
 
 
 def pole_omega2(A: np.ndarray) -> np.ndarray:
@@ -92,15 +107,25 @@ def balanced_model(
         raise ModelError(f"balanced truncation: order must lie in 1..{2 * model.n_dof}")
     t0 = time.perf_counter()
     (A, B, C, D), _, _ = full_state_space(model, xi)
+    # the Gramians in the balanced basis (the same system): in [zeta; zeta'] of a
+    # physically scaled structure slycot's Lyapunov solver fails (sb03md INFO = N+1)
+    s = balancing(A)
+    A, B, C = A / s[:, None] * s[None, :], B / s[:, None], C * s[None, :]
     sys = control.ss(A, B, C, D)
     t1 = time.perf_counter()
-    hsv = np.real(control.hsvd(sys))
-    t2 = time.perf_counter()
-    if order == A.shape[0]:
-        Ar, Br, Cr = A, B, C
-    else:
-        rom = control.balred(sys, order, method="truncate")
-        Ar, Br, Cr = np.asarray(rom.A), np.asarray(rom.B), np.asarray(rom.C)
+    try:  # slycot reports a failed solve as a RuntimeError (SlycotError)
+        hsv = np.real(control.hsvd(sys))
+        t2 = time.perf_counter()
+        if order == A.shape[0]:
+            Ar, Br, Cr = A, B, C
+        else:
+            rom = control.balred(sys, order, method="truncate")
+            Ar, Br, Cr = np.asarray(rom.A), np.asarray(rom.B), np.asarray(rom.C)
+    except (RuntimeError, ArithmeticError, ValueError) as exc:
+        raise ModelError(
+            f"balanced truncation failed in slycot: {type(exc).__name__}: "
+            + " ".join(str(exc).split())[:200]
+        ) from exc
     t3 = time.perf_counter()
     info = {
         "method": "balanced",

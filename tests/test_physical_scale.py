@@ -1,4 +1,6 @@
-"""LQG costs on a physically scaled structure, against independent computations (issue 15 #1).
+"""LQG costs and Gramians on a physically scaled structure, against independent references.
+
+Issue 15 #1.
 
 A steel lattice of 1 cm cells (omega from 6e4 to 5e5 rad/s, static gain ~3e-8 m/N): the
 modal state ``[zeta; zeta']`` spans ten decades, and a Lyapunov solve in it gave
@@ -93,3 +95,28 @@ def test_a_cost_below_the_optimum_is_not_reported(steel, monkeypatch):
     cl = closed_loop_check(rom.state_space(ref.xi), ref, J_full=J_full)
     assert cl["J"] is None and cl["J_ratio"] is None
     assert "J / J_full = 0.96" in cl["closed_loop_note"]  # 1.93 / 2
+
+
+def _lattice(spacing, E, A, rho):
+    model = lattice_truss(3, 3, 3, spacing=spacing, E=E, A=A, rho=rho)
+    B0 = sp.csr_matrix((np.ones(2), ([53, 50], [0, 1])), shape=(model.n_dof, 2))
+    return model.with_(B0=B0, S1=sp.csr_matrix(B0.T))
+
+
+def test_balanced_truncation_of_a_steel_lattice(steel):
+    # the steel lattice is the unit lattice (E = A = rho = spacing = 1) with K scaled by
+    # c = E A / spacing = 2.1e8 and M by rho A spacing: its transfer function is the unit
+    # one at scaled frequency over c, so its Hankel singular values are the unit ones / c
+    model, ref, _ = steel
+    rom = reduce(model, "balanced", n_modes=10, xi=0.005)  # slycot failed here
+    unit = reduce(_lattice(1.0, 1.0, 1.0, 1.0), "balanced", n_modes=10, xi=0.005)
+    hsv, hsv_unit = np.array(rom.info["hsv"]), np.array(unit.info["hsv"])
+    big = hsv_unit > 1e-8 * hsv_unit[0]
+    np.testing.assert_allclose(hsv[big], hsv_unit[big] / 2.1e8, rtol=1e-6)
+    # and the ROM obeys the H-infinity bound 2 sum(discarded HSV) on a dense grid
+    from partcb.metrics import sigma_max, ss_frf
+
+    w = np.sqrt(ref.omega2)
+    w = np.sort(np.concatenate([w, np.geomspace(w[0] / 10, 2 * w[-1], 2000)]))
+    err = sigma_max(ss_frf(*rom.state_space(), w) - ss_frf(*ref.ss, w)).max()
+    assert 0.01 * hsv[20:].sum() < err <= 2 * hsv[20:].sum()
