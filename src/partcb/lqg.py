@@ -147,7 +147,8 @@ def lqg_cost(A_cl, B_cl, C_cl, poles: np.ndarray | None = None) -> float | None:
     ``P`` solves ``A_cl P + P A_cl' + B_cl B_cl' = 0``, in the basis that
     `partcb.methods.balanced.balancing` gives (the cost is basis independent):
     unbalanced, Bartels-Stewart on the closed loop of a physically scaled structure
-    returns costs wrong by orders of magnitude, even negative. The solution is checked before its cost is returned.
+    returns costs wrong by orders of magnitude, even negative. The solution is checked
+    before its cost is returned.
 
     Raises
     ------
