@@ -1,7 +1,8 @@
 """Issue 10, item 8: fuzz the CLI's arguments and input files.
 
-Every run must end in exit 0 with a valid output, or exit 2 with exactly one line on
-stderr; never a traceback; an existing output file is unchanged after a failure.
+Every run must end in exit 0 with a valid output (3 if a certificate asked for was not
+reached), or exit 2 with exactly one line on stderr; never a traceback; an existing
+output file is unchanged after a failure.
 """
 
 from __future__ import annotations
@@ -168,7 +169,8 @@ def test_the_cli_answers_or_refuses_in_one_line(files, case):
             for p, data in before.items():
                 assert p.read_bytes() == data, (argv, p)
         else:
-            assert rc == 0, (argv, rc, err)
+            # 3: written, but a certificate asked for (--tol, --sturm) was not reached
+            assert rc == 0 or (rc == 3 and "not certified as asked" in err), (argv, rc, err)
             if cmd == "reduce":
                 out = argv[argv.index("--out") + 1]
                 rom = load_rom(out)

@@ -2,8 +2,10 @@
 
 Every subcommand is a thin layer over the library: parse arguments, call one
 function, print a table. Errors the user can fix (`PartcbError`, bad files) print one
-line and exit with status 2, never a traceback. The subcommands live in
-`partcb.cli.reduce` and `partcb.cli.commands` and register in `partcb.cli.common`.
+line and exit with status 2, never a traceback; a result written without a
+certificate that was asked for exits with status 3 (`partcb.cli.common.EXIT_STATUS_HELP`).
+The subcommands live in `partcb.cli.reduce` and `partcb.cli.commands` and register in
+`partcb.cli.common`.
 """
 
 from __future__ import annotations
@@ -14,7 +16,13 @@ from collections.abc import Sequence
 
 from ..errors import EXTRAS, PartcbError
 from . import commands, reduce  # noqa: F401  (importing registers the subcommands)
-from .common import COMMANDS
+from .common import (
+    COMMANDS,
+    EXIT_INTERRUPTED,
+    EXIT_REFUSED,
+    EXIT_STATUS_HELP,
+    with_exit_status,
+)
 
 __all__ = ["main", "build_parser"]
 
@@ -23,7 +31,18 @@ class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line on stderr and exit status 2."""
 
     def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} -h)\n")
+        self.exit(
+            EXIT_REFUSED, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} -h)\n"
+        )
+
+
+class _Paragraphs(argparse.HelpFormatter):
+    """Help text reflowed to the terminal, paragraph by paragraph (blank lines kept)."""
+
+    def _fill_text(self, text, width, indent):
+        return "\n\n".join(
+            super(_Paragraphs, self)._fill_text(par, width, indent) for par in text.split("\n\n")
+        )
 
 
 # ---------------------------------------------------------------- entry point
@@ -35,12 +54,15 @@ def build_parser() -> argparse.ArgumentParser:
         prog="partcb",
         description="Partitioned Craig-Bampton model reduction for structural control "
         "(Liu & Onoda).",
+        epilog=EXIT_STATUS_HELP,
+        formatter_class=_Paragraphs,
     )
     parser.add_argument("--version", action="version", version=f"partcb {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, (help_, add) in COMMANDS.items():
-        sp_ = sub.add_parser(name, help=help_, description=help_)
+        sp_ = sub.add_parser(name, help=help_, description=help_, formatter_class=_Paragraphs)
         sp_.set_defaults(_run=add(sp_))
+        sp_.epilog = with_exit_status(sp_.epilog)
     return parser
 
 
@@ -109,7 +131,7 @@ def _run(args) -> int:
         return int(args._run(args) or 0)
     except (PartcbError, OSError) as exc:
         print(f"partcb {args.command}: error: {_cli_message(exc)}", file=sys.stderr)
-        return 2
+        return EXIT_REFUSED
     except ModuleNotFoundError as exc:  # an optional extra is not installed
         extra = EXTRAS.get((exc.name or "").split(".")[0], "all")
         print(
@@ -117,10 +139,10 @@ def _run(args) -> int:
             f"pip install 'partcb[{extra}]'",
             file=sys.stderr,
         )
-        return 2
+        return EXIT_REFUSED
     except KeyboardInterrupt:
         print("partcb: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
 
 
 def _warn_idle_ranks(args: argparse.Namespace, n: int) -> None:

@@ -10,6 +10,7 @@ from ..methods import METHOD_NAMES, get_method
 from ..methods.modal import DEFAULT_XI
 from ..validate import integer, real
 from .common import (
+    certificate_status,
     check_out_dir,
     cli_partition,
     command,
@@ -17,6 +18,7 @@ from .common import (
     model_options,
     progress,
     stage_line,
+    unmet_certificates,
 )
 
 
@@ -144,7 +146,8 @@ def _check(p: argparse.ArgumentParser):
             print(f"wrote {', '.join(str(f) for f in files)}")
             if rep.mac is None:
                 print("(no mac.png: the MAC needs T and the full modes, see the notices)")
-        return 0
+        what = f"report written to {args.out}" if args.out else "report printed"
+        return certificate_status("check", what, unmet_certificates(sturm=rep.sturm))
 
     return run
 

@@ -11,6 +11,14 @@ from collections.abc import Callable, Iterator, Sequence
 from ..errors import ModelError
 
 __all__ = [
+    "EXIT_OK",
+    "EXIT_REFUSED",
+    "EXIT_UNCERTIFIED",
+    "EXIT_INTERRUPTED",
+    "EXIT_STATUS_HELP",
+    "with_exit_status",
+    "certificate_status",
+    "unmet_certificates",
     "COMMANDS",
     "command",
     "model_options",
@@ -27,6 +35,80 @@ __all__ = [
 
 
 _log = logging.getLogger("partcb.cli")
+
+# ------------------------------------------------------------------- exit status
+#: Everything asked for was done (and every requested certificate reached).
+EXIT_OK = 0
+#: Refused: a bad input, option or path, or the work failed; nothing was written.
+EXIT_REFUSED = 2
+#: The result was written, but a certificate that was asked for was not reached.
+EXIT_UNCERTIFIED = 3
+#: Interrupted (Ctrl-C); nothing half-written is left (writes are atomic).
+EXIT_INTERRUPTED = 130
+
+#: The exit statuses, for the end of every subcommand's ``--help``.
+EXIT_STATUS_HELP = (
+    "Exit status: 0 done, everything asked for reached; 2 refused (bad input, option or "
+    "path, or the work failed), nothing written; 3 written, but not all that was asked: "
+    "--tol not reached within --max-steps, a failed --sturm count, or reduce's --check "
+    "report failed (a line on stderr says which); 130 interrupted."
+)
+
+
+def with_exit_status(epilog: str | None) -> str:
+    """A subcommand's epilog followed by `EXIT_STATUS_HELP`."""
+    return f"{epilog}\n\n{EXIT_STATUS_HELP}" if epilog else EXIT_STATUS_HELP
+
+
+def certificate_status(command: str, what: str, unmet: Sequence[str]) -> int:
+    """`EXIT_UNCERTIFIED`, with one line on stderr naming what was not reached, or `EXIT_OK`.
+
+    Parameters
+    ----------
+    command : str
+        The subcommand (for the message).
+    what : str
+        What was written (``"ROM written to rom.npz"``).
+    unmet : sequence of str
+        The requested certificates that were not reached (empty: full success).
+    """
+    if not unmet:
+        return EXIT_OK
+    print(
+        f"partcb {command}: {what}, but not certified as asked: {'; '.join(unmet)} "
+        f"(exit status {EXIT_UNCERTIFIED})",
+        file=sys.stderr,
+    )
+    return EXIT_UNCERTIFIED
+
+
+def unmet_certificates(refine: dict | None = None, sturm: dict | None = None) -> list[str]:
+    """The requested certificates a result lacks, one phrase each (empty: all reached).
+
+    Parameters
+    ----------
+    refine : dict, optional
+        ``info["refine"]`` of a refined ROM (present only where ``--tol`` asked for one).
+    sturm : dict, optional
+        A `partcb.certify.SturmResult` dict (present only where ``--sturm`` asked for one).
+    """
+    import math
+
+    unmet = []
+    if refine is not None and not refine["converged"]:
+        bad = refine["uncertified_modes"]
+        unmet.append(
+            f"--tol {refine['tol']:g} not reached in {refine['steps']} refinement steps by "
+            f"{len(bad)} of the lowest {refine['n_target']} modes (raise --max-steps)"
+        )
+    if sturm is not None and not sturm["passed"]:
+        f_hz = math.sqrt(max(sturm["sigma"], 0.0)) / (2 * math.pi)
+        unmet.append(
+            f"the --sturm count finds {sturm['n_below']} exact modes below {f_hz:.4g} Hz, "
+            f"the ROM has {sturm['n_rom_below']}"
+        )
+    return unmet
+
 
 # Subcommands register here: name -> (add-arguments function, run function).
 COMMANDS: dict[str, tuple[Callable, Callable]] = {}

@@ -5,12 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..errors import ModelError
+from ..errors import ModelError, PartcbError
 from ..linalg import SOLVER_NAMES
 from ..methods import DEFAULT_FMAX_FACTOR, DEFAULT_MAX_STEPS, DEFAULT_SUBDOMAINS, DEFAULT_TOL
 from ..validate import reduce_options
 from .common import (
     Stages,
+    certificate_status,
     check_out_dir,
     cli_partition,
     command,
@@ -19,6 +20,7 @@ from .common import (
     model_options,
     progress,
     say,
+    unmet_certificates,
 )
 
 __all__ = [
@@ -246,8 +248,9 @@ def _reduce(p: argparse.ArgumentParser):
             model, rom, times, sturm = _reduce_run(args, stages)
         finally:
             stages.close()
-        _report(args, model, rom, times, sturm)
-        return 0
+        unmet = _report(args, model, rom, times, sturm)
+        unmet += unmet_certificates(rom.info.get("refine"), sturm)
+        return certificate_status("reduce", f"ROM written to {args.out}", unmet)
 
     def _reduce_run(args: argparse.Namespace, stages: Stages):
         import time
@@ -375,7 +378,8 @@ def _reduce(p: argparse.ArgumentParser):
     def _step_line(step: int, worst: float) -> None:
         print(f"refine: step {step}, largest target bound {worst:.1e}", file=sys.stderr)
 
-    def _report(args: argparse.Namespace, model, rom, times: dict, sturm=None) -> None:
+    def _report(args: argparse.Namespace, model, rom, times: dict, sturm=None) -> list[str]:
+        """Print the report (and write the --check report); what of it failed."""
         import os
 
         import numpy as np
@@ -421,10 +425,14 @@ def _reduce(p: argparse.ArgumentParser):
         say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
         if args.check:
             out_dir = args.check_out
-            rep = check_rom(model, rom, solver=args.solver, progress=progress(args))
-            files = write_check(rep, out_dir)
+            try:  # the ROM is written: a failed report is a partial result, not a refusal
+                rep = check_rom(model, rom, solver=args.solver, progress=progress(args))
+                files = write_check(rep, out_dir)
+            except (PartcbError, OSError) as exc:
+                return [f"the --check report failed: {' '.join(str(exc).split())}"]
             say(args, "\n" + rep.to_markdown())
             names = ", ".join(os.path.basename(f) for f in files)
             say(args, f"wrote {out_dir.rstrip('/')}/ ({names})")
+        return []
 
     return run
