@@ -7,6 +7,7 @@ DOF labels (node id and direction) that let users name DOF as ``"1203:UY"``.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -66,21 +67,44 @@ def _as_csr(A, name: str) -> sp.csr_matrix:
     return A
 
 
-def _check_symmetric(A: sp.csr_matrix, name: str, rtol: float) -> None:
+#: A tolerated asymmetry above this (relative to max |A|) is more than the round-off of
+#: an assembly in double precision: the symmetrisation is announced by a warning.
+SYMMETRY_QUIET_RTOL = 1e-12
+
+
+def _symmetric(A: sp.csr_matrix, name: str, rtol: float) -> sp.csr_matrix:
+    """``A`` if symmetric; ``(A + A')/2`` if its asymmetry is within ``rtol``; else refused.
+
+    Every solver and eigen-solver of partcb assumes a symmetric matrix (and reads one
+    triangle, or both), so a tolerated asymmetric matrix is replaced by its symmetric
+    part, with a warning that gives the measured asymmetry where it exceeds round-off.
+    """
     if A.nnz == 0:
-        return
+        return A
     D = (A - A.T).tocoo()
+    D.eliminate_zeros()
     if D.nnz == 0:
-        return
+        return A
     k = int(np.argmax(np.abs(D.data)))
     scale = float(np.abs(A.data).max())
-    if abs(D.data[k]) > rtol * scale:
+    rel = abs(D.data[k]) / scale
+    where = (
+        f"max |{name} - {name}'| = {abs(D.data[k]):.3g} at ({D.row[k]}, {D.col[k]}) is "
+        f"{rel:.2g} of max |{name}| = {scale:.3g}"
+    )
+    if rel > rtol:
         raise ModelError(
-            f"{name} is not symmetric: max |{name} - {name}'| = {abs(D.data[k]):.3g} "
-            f"at ({D.row[k]}, {D.col[k]}) is {abs(D.data[k]) / scale:.2g} of max |{name}| = "
-            f"{scale:.3g}, above the symmetry tolerance {rtol:.2g} (raise symmetry_rtol "
-            "if that asymmetry is round-off of the exporter)"
+            f"{name} is not symmetric: {where}, above the symmetry tolerance {rtol:.2g} "
+            "(raise symmetry_rtol if that asymmetry is round-off of the exporter)"
         )
+    if rel > SYMMETRY_QUIET_RTOL:
+        warnings.warn(
+            f"{name} is not symmetric ({where}, within the symmetry tolerance {rtol:.2g}): "
+            f"using its symmetric part ({name} + {name}')/2",
+            RuntimeWarning,
+            stacklevel=4,
+        )
+    return ((A + A.T) * 0.5).tocsr()
 
 
 #: Largest magnitudes of K and M must lie in [1/SCALE_MAX, SCALE_MAX]: beyond, omega^2 =
@@ -121,7 +145,9 @@ class StructuralModel:
     name : str
         A short name used in reports.
     symmetry_rtol : float
-        Relative tolerance of the symmetry check of K, M and C.
+        Relative tolerance of the symmetry check of K, M and C: a larger
+        ``max |A - A'| / max |A|`` is refused; a smaller non-zero one is removed, ``A``
+        replaced by ``(A + A')/2`` (with a warning above round-off, 1e-12).
 
     Notes
     -----
@@ -173,7 +199,8 @@ class StructuralModel:
         for name in ("K", "M", "C"):
             A = getattr(self, name)
             if A is not None:
-                _check_symmetric(A, name, self.symmetry_rtol)
+                set_(self, name, _symmetric(A, name, self.symmetry_rtol))
+        K = self.K
         for name in ("K", "M"):
             _check_scale(getattr(self, name), name)
         dM = self.M.diagonal()
@@ -262,6 +289,14 @@ class StructuralModel:
         return dataclasses.replace(self, **changes)
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def parse_dofs(model: StructuralModel, spec: str | Iterable[int | str]) -> np.ndarray:
     """Turn DOF given by index or ``node:direction`` label into sorted unique indices.
 
@@ -286,11 +321,13 @@ def parse_dofs(model: StructuralModel, spec: str | Iterable[int | str]) -> np.nd
     for item in items:
         if isinstance(item, (bool, np.bool_)):
             raise ModelError(f"a DOF is an index or a node:direction label, got {item!r}")
+        if isinstance(item, str) and _is_number(item):  # "-1", "1.5": an index, not a label
+            item = float(item)
         if isinstance(item, (float, np.floating)):
             if not float(item).is_integer():
                 raise ModelError(f"DOF index {item!r} is not an integer")
             item = int(item)
-        if isinstance(item, (int, np.integer)) or (isinstance(item, str) and item.isdigit()):
+        if isinstance(item, (int, np.integer)):
             i = int(item)
             if not 0 <= i < n:
                 raise ModelError(f"DOF index {i} is out of range (the model has {n} DOF)")
@@ -300,6 +337,11 @@ def parse_dofs(model: StructuralModel, spec: str | Iterable[int | str]) -> np.nd
             lookup = {lab.upper(): k for k, lab in enumerate(model.labels)}
         key = str(item).upper()
         if key not in lookup:
+            if model.dof_nodes is None:  # the label may be right: the model has none
+                raise ModelError(
+                    f"DOF label {item!r}: this model has no node labels (its files carry "
+                    f"none); give DOF by index, 0..{n - 1}"
+                )
             raise ModelError(f"unknown DOF label {item!r} (expected node:direction, e.g. 12:UX)")
         out.append(lookup[key])
     return np.unique(np.asarray(out, dtype=np.int64))

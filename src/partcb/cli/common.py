@@ -29,6 +29,7 @@ __all__ = [
     "executor",
     "cli_partition",
     "check_out_dir",
+    "check_writable",
     "stage_line",
     "log_to_stderr",
 ]
@@ -192,7 +193,8 @@ def model_options(p: argparse.ArgumentParser) -> None:
         default=1e-10,
         metavar="RTOL",
         help="largest accepted max|A - A'| / max|A| of K, M, C (default 1e-10; exporters "
-        "writing both triangles in single precision need about 1e-6)",
+        "writing both triangles in single precision need about 1e-6); an accepted asymmetric "
+        "matrix A is replaced by (A + A')/2, with a warning",
     )
 
 
@@ -246,8 +248,27 @@ class Stages:
             self.bar.close()
 
 
+def check_writable(folder: str, flag: str, path: str) -> None:
+    """Refuse ``path`` if a file cannot be created in ``folder`` (tried, then removed).
+
+    A real attempt, not ``os.access``: root passes every permission test, and a
+    read-only mount or ``/proc`` is only found by writing.
+    """
+    import os
+    import tempfile
+
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".partcb-probe-")
+    except OSError as exc:
+        raise ModelError(
+            f"{flag} {path}: cannot write in {folder} ({exc.strerror or exc})"
+        ) from None
+    os.close(fd)
+    os.remove(probe)
+
+
 def check_out_dir(path: str, flag: str = "--out") -> None:
-    """Refuse an output folder that cannot be one, before any work is done."""
+    """Refuse an output folder that cannot be one or cannot be written, before any work."""
     import os
 
     if os.path.exists(path) and not os.path.isdir(path):
@@ -255,6 +276,7 @@ def check_out_dir(path: str, flag: str = "--out") -> None:
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent):  # one missing level is created, a wrong path is not
         raise ModelError(f"{flag} {path}: no such folder {parent}")
+    check_writable(path if os.path.isdir(path) else parent, flag, path)
 
 
 def stage_line(args: argparse.Namespace):

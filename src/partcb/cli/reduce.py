@@ -13,6 +13,7 @@ from .common import (
     Stages,
     certificate_status,
     check_out_dir,
+    check_writable,
     cli_partition,
     command,
     executor,
@@ -83,6 +84,9 @@ def check_out_path(path: str) -> None:
     folder = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(folder):
         raise ModelError(f"--out {path}: no such folder {folder}")
+    if os.path.isdir(path):
+        raise ModelError(f"--out {path}: is a folder; give the ROM file's name")
+    check_writable(folder, "--out", path)
 
 
 def peak_rss_mb() -> float:
