@@ -114,16 +114,64 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0 if status is None else status  # None: a worker rank
 
 
+class _Reader:
+    """A text stream that lets the command finish when its reader goes away (``| head``).
+
+    The first write to a closed pipe raises `BrokenPipeError` (Python ignores SIGPIPE);
+    from then on the output is dropped, and the file descriptor is pointed at
+    ``/dev/null`` so that the interpreter's final flush does not fail either. The work
+    goes on and its files are written: what is lost is only text nobody reads.
+    """
+
+    def __init__(self, stream) -> None:
+        self._stream = stream
+        self.broken = False
+
+    def write(self, text: str) -> int:
+        if not self.broken:
+            try:
+                return self._stream.write(text)
+            except BrokenPipeError:
+                self._drop()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.broken:
+            try:
+                self._stream.flush()
+            except BrokenPipeError:
+                self._drop()
+
+    def _drop(self) -> None:
+        import os
+
+        self.broken = True
+        try:
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, self._stream.fileno())
+            os.close(null)
+        except (OSError, ValueError):  # not a file descriptor (a test's StringIO)
+            pass
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
 def _main(argv: Sequence[str] | None = None, n_ranks: int = 1) -> int:
     import warnings
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    _warn_idle_ranks(args, n_ranks)
-    with warnings.catch_warnings():
-        # a fallback notice is one line, not a source excerpt; --quiet silences it
-        warnings.showwarning = _warning_line(args.command, getattr(args, "quiet", False))
-        return _run(args)
+    out, err = sys.stdout, sys.stderr
+    sys.stdout, sys.stderr = _Reader(out), _Reader(err)
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        _warn_idle_ranks(args, n_ranks)
+        with warnings.catch_warnings():
+            # a fallback notice is one line, not a source excerpt; --quiet silences it
+            warnings.showwarning = _warning_line(args.command, getattr(args, "quiet", False))
+            return _run(args)
+    finally:
+        sys.stdout, sys.stderr = out, err
 
 
 def _run(args) -> int:

@@ -522,10 +522,11 @@ def budgeted_basis(
     """The partitioned basis (Eq. 13) with its mode budget chosen by `mode_budget`.
 
     The modes the budget solved for are reused, not solved again. ``info["budget"]``
-    is `ModeBudget.to_dict` and ``info["times_s"]["budget"]`` its time. With ``tol``
-    the basis is refined (`partcb.refine`) until the reduced modes below the budget's
-    cut-off (or the lowest ``n_target``) are certified to ``tol``; ``max_steps``,
-    ``sturm``, ``refine_progress`` as in `partitioned_basis`.
+    is `ModeBudget.to_dict`; ``info["times_s"]["subdomain_modes"]`` is its time (the
+    fixed-interface eigen-solves it made), ``["solver_load"]`` the back end's first
+    load. With ``tol`` the basis is refined (`partcb.refine`) until the reduced modes
+    below the budget's cut-off (or the lowest ``n_target``) are certified to ``tol``;
+    ``max_steps``, ``sturm``, ``refine_progress`` as in `partitioned_basis`.
 
     Returns
     -------
@@ -533,7 +534,14 @@ def budgeted_basis(
     """
     import time
 
+    import scipy.sparse as sp
+
     retained = retained_dofs(model) if retained is None else np.unique(retained)
+    # the back end's one-time load (MKL's is seconds) is a stage of its own, not part of
+    # the first eigen-solve that would otherwise trigger it
+    t0 = time.perf_counter()
+    solvers.factorize(sp.identity(2, format="csr"), solver=solver)
+    t_load = time.perf_counter() - t0
     t0 = time.perf_counter()
     budget = mode_budget(
         model,
@@ -565,5 +573,9 @@ def budgeted_basis(
         refine_progress=refine_progress,
     )
     info = dict(basis.info, budget=budget.to_dict())
-    info["times_s"] = {"budget": t_budget, **basis.info.get("times_s", {})}
+    # the budget solved the fixed-interface modes (the basis only checked and reused them):
+    # their time is the budget's
+    times = dict(basis.info.get("times_s", {}))
+    times.pop("subdomain_modes", None)
+    info["times_s"] = {"solver_load": t_load, "subdomain_modes": t_budget, **times}
     return dataclasses.replace(basis, info=info)
