@@ -182,12 +182,23 @@ def check_sizes(sizes: Sequence[int], n_dof: int, name: str = "sizes") -> list[i
     """Reduced sizes of a comparison: a non-empty list of ints in ``1..n_dof - 1``."""
     if isinstance(sizes, (str, int)) or not len(sizes):
         raise ModelError(f"{name} must be a non-empty list of reduced sizes, got {sizes!r}")
-    return [
+    out = [
         integer(
             s, f"{name}: a reduced size of this {n_dof}-DOF model", minimum=1, maximum=n_dof - 1
         )
         for s in sizes
     ]
+    _no_repeats(out, name)
+    return out
+
+
+def _no_repeats(items: Sequence, name: str) -> None:
+    # a repeat would run (and report) the same ROM twice, as if it were another one
+    seen = set()
+    for x in items:
+        if x in seen:
+            raise ModelError(f"{name}: {x} is given twice")
+        seen.add(x)
 
 
 @dataclass(frozen=True)
@@ -278,6 +289,7 @@ def compare_model(
     for m in methods:
         if m not in METHODS:
             raise ModelError(f"unknown method {m!r}; known: {', '.join(METHODS)}")
+    _no_repeats(list(methods), "methods")
     for m in map(get_method, methods):  # load optional packages before any timing
         if m.requires:
             require(m.requires, m.requires, m.title)

@@ -30,6 +30,7 @@ from .rom import ROM, StateSpaceROM, modal_state_space
 
 __all__ = [
     "COMPARE_MAX_DOF",
+    "RESPONSE_SAMPLES_MIN",
     "MAC_RTOL",
     "Reference",
     "reference",
@@ -50,6 +51,9 @@ __all__ = [
     "frf_metrics",
 ]
 
+
+#: Fewest time samples per period of the lowest mode in the response window.
+RESPONSE_SAMPLES_MIN = 10
 
 #: Largest complete model (DOF) the comparison runs on: the reference is the dense
 #: complete eigen-decomposition and the closed loop has 2N plant states.
@@ -255,9 +259,18 @@ def reference(
     res = np.linalg.norm(np.hstack([modal.C1, modal.C2]).reshape(-1, 2, w2.size), axis=(0, 1))
     res = res * np.linalg.norm(modal.G, axis=1)
     visible = res > 1e-8 * res.max()
+    period = 2 * np.pi / np.sqrt(w2[0])
     if t_final is None:
-        t_final = 2 * 2 * np.pi / np.sqrt(w2[0])
+        t_final = 2 * period
     t = np.linspace(0.0, float(t_final), int(n_t))
+    if t[1] - t[0] > period / RESPONSE_SAMPLES_MIN:
+        # coarser, the samples miss the motion of even the lowest mode: the response
+        # errors would be those of a few aliased points (or 0 / 0)
+        raise ModelError(
+            f"the response window t_final = {float(t_final):.4g} s in {int(n_t)} samples has "
+            f"a time step of {t[1] - t[0]:.3g} s, coarser than 1/{RESPONSE_SAMPLES_MIN} of the "
+            f"lowest period ({period:.3g} s): shorten t_final (--tf) or use more samples"
+        )
     k = min(band_modes, w2.size) - 1
     omega = frequency_grid(w2, band_factor * np.sqrt(w2[k]))
     if dense:

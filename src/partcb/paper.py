@@ -297,6 +297,16 @@ def _markdown_table(rows: list[dict], keys: list[str], headers: list[str]) -> st
     return "\n".join(lines)
 
 
+#: The figures `run_paper` writes (with ``plots``).
+PAPER_FIGURES = (
+    "fig1_truss.png",
+    "fig3_eigenvalues.png",
+    "fig4_response.png",
+    "fig5_balance.png",
+    "fig6_extreme.png",
+)
+
+
 def _figures(res: dict, out: Path, truss_options: dict) -> list[str]:
     from . import plots
 
@@ -360,13 +370,7 @@ def _figures(res: dict, out: Path, truss_options: dict) -> list[str]:
         title=r"Extreme case $N_r$ = 4 ($n_{1q} = n_{2q} = 0$)",
     )
     plots.save(ax, out / "fig6_extreme.png")
-    return [
-        "fig1_truss.png",
-        "fig3_eigenvalues.png",
-        "fig4_response.png",
-        "fig5_balance.png",
-        "fig6_extreme.png",
-    ]
+    return list(PAPER_FIGURES)
 
 
 def run_paper(
@@ -444,6 +448,9 @@ def run_paper(
     if plots:
         stage("figures")
     figs = _figures(res, out, truss_options) if plots else []
+    from .report import remove_stale_figures
+
+    remove_stale_figures(out, figs, "results.json", known=PAPER_FIGURES)
     res["figures"] = figs
     curves = res.pop("_curves")
     (out / "results.json").write_text(json.dumps(res, indent=1, default=float))

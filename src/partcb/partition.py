@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .model import ModelError, StructuralModel, parse_dofs
+from .validate import integer
 
 _log = logging.getLogger(__name__)
 
@@ -198,6 +199,8 @@ def metis_partition(model: StructuralModel, n_subdomains: int, *, seed: int = 0)
         (a graph with fewer well-connected nodes than subdomains).
     """
     n_subdomains = int(n_subdomains)
+    # a negative seed is METIS's "pick one": the partition would not be reproducible
+    integer(seed, "the METIS seed (--seed)", minimum=0)
     vertex, xadj, adjncy, vw = node_graph(model)
     nv = vw.size
     if n_subdomains < 1:

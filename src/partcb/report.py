@@ -18,7 +18,49 @@ __all__ = [
     "runs_table",
     "write_outputs",
     "write_check",
+    "CHECK_FIGURES",
+    "remove_stale_figures",
 ]
+
+
+#: Every figure `write_check` may write (the ones a run does not write are removed).
+CHECK_FIGURES = ("frf.png", "mac.png")
+
+
+def remove_stale_figures(
+    out: str | Path, written: Sequence[str], index: str | None = None, known: Sequence[str] = ()
+) -> list[str]:
+    """Remove partcb's figures of an earlier run in ``out`` that this run did not rewrite.
+
+    A reused output folder must not keep figures that look current but are not (an
+    ``frf_20.png`` of sizes no longer compared, a ``mac.png`` of a ROM that had T).
+    Only partcb's own outputs go: the ``known`` names, and those the earlier run's
+    ``index`` JSON (``compare.json``, ``results.json``) lists under ``"figures"``;
+    nothing else in the folder is touched.
+
+    Returns
+    -------
+    list of str
+        Names removed.
+    """
+    out = Path(out)
+    names = set(known)
+    if index is not None:
+        try:
+            old = json.loads((out / index).read_text(encoding="utf-8")).get("figures", [])
+        except (OSError, ValueError, AttributeError):
+            old = []  # no earlier run (or not partcb's): only the known names
+        names.update(n for n in old if isinstance(n, str))
+    removed = []
+    for name in sorted(names - set(written)):
+        # a bare PNG name only: an index is not trusted to point anywhere else
+        if Path(name).name != name or not name.endswith(".png"):
+            continue
+        path = out / name
+        if path.is_file():
+            path.unlink()
+            removed.append(name)
+    return removed
 
 
 def fmt(x, spec: str = ".2e") -> str:
@@ -72,6 +114,7 @@ def write_outputs(res: dict, out: str | Path, plots: bool = True) -> list[str]:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figs = compare_figures(res, out) if plots else []
+    remove_stale_figures(out, figs, "compare.json")
     data = {k: v for k, v in res.items() if not k.startswith("_") and k != "table"}
     data["figures"] = figs
     (out / "compare.json").write_text(json.dumps(jsonable(data), indent=1))
@@ -139,6 +182,7 @@ def write_check(report: CheckReport, out_dir: str | os.PathLike, *, plots: bool 
             ax = fn(report)  # constrained layout (plots.new_axes) places the colorbar
             ax.figure.savefig(out / name, dpi=120)
             files.append(out / name)
+    remove_stale_figures(out, [f.name for f in files], known=CHECK_FIGURES)
     return files
 
 

@@ -31,6 +31,8 @@ class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line on stderr and exit status 2."""
 
     def error(self, message: str):  # type: ignore[override]
+        if "expected one argument" in message:  # "--band-hz -1,1": read as an option
+            message += " (a value that starts with '-' is written --flag=VALUE)"
         self.exit(
             EXIT_REFUSED, f"{self.prog}: error: {' '.join(message.split())} (see {self.prog} -h)\n"
         )

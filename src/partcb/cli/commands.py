@@ -50,6 +50,8 @@ def _paper(p: argparse.ArgumentParser):
         from ..paper import run_paper
 
         check_out_dir(args.out)
+        real(args.bay, "--bay", lo=0.0, lo_open=True)
+        real(args.width, "--width", lo=0.0, lo_open=True)
         geometry = {
             "bay": args.bay,
             "width": args.width,
@@ -207,6 +209,19 @@ def _compare(p: argparse.ArgumentParser):
         check_out_dir(args.out)
         if args.source == "paper" and (args.model or args.stiffness or args.mass):
             raise ModelError("give either 'paper' or a model (--model / --stiffness --mass)")
+        if args.source == "paper":  # the paper's truss brings its own; none is ignored
+            mine = {
+                "--damping": args.damping, "--inputs": args.inputs, "--sensors": args.sensors,
+                "--retain": args.retain, "--partition": args.partition,
+                "--subdomains": args.subdomains != 2, "--seed": args.seed != 0,
+                "--symmetry-rtol": args.symmetry_rtol != 1e-10,
+            }  # fmt: skip
+            given = [flag for flag, v in mine.items() if v]
+            if given:
+                raise ModelError(
+                    f"{', '.join(given)}: 'compare paper' uses the paper's truss with its own "
+                    "actuators, sensors and two subdomains; give a model to set these"
+                )
         sizes = args.sizes or ("4,10,34" if args.source == "paper" else None)
         if sizes is None:
             raise ModelError("give --sizes N,N,... (reduced sizes in DOF)")
