@@ -48,6 +48,7 @@ def _write_models(folder: Path) -> dict[str, list[str]]:
     sio.mmwrite(folder / "M1.mtx", sp.csr_matrix([[1.0]]))
     (folder / "garbage.mtx").write_text("%%MatrixMarket matrix coordinate real general\n3 3 9\n1 1")
     (folder / "empty.npz").write_bytes(b"")
+    (folder / "dir.npz").mkdir()  # a folder with a ROM file's name
     m = ["-M", "M.mtx"]
     return {
         "good": ["--model", "good.npz"],
@@ -206,6 +207,31 @@ def test_the_cli_answers_or_refuses_in_one_line(files, case):
           "--out", "x.npz"], "rescale the units"),
         (["reduce", "--model", "good.npz", "--retain", "0", "--modes", "2", "--out", "x.npz",
           "--check-out", "good.npz"], "--check-out good.npz: exists and is not a folder"),
+        # issue 15's sweep: true messages, conflicts and bad values refused up front
+        (["reduce", "--model", "good.npz", "--retain=-1", "--modes", "2", "--out", "x.npz"],
+         "DOF index -1 is out of range (the model has 12 DOF)"),
+        (["reduce", "--model", "good.npz", "--retain", "1.5", "--modes", "2", "--out", "x.npz"],
+         "DOF index 1.5 is not an integer"),
+        (["reduce", "-K", "K.mtx", "-M", "M.mtx", "--retain", "0:UX", "--modes", "2",
+          "--out", "x.npz"], "DOF label '0:UX': this model has no node labels"),
+        (["reduce", "--model", "good.npz", "--retain", "0", "--modes", "2", "--subdomains", "2",
+          "--seed", "-1", "--out", "x.npz"], "the METIS seed (--seed) must be at least 0"),
+        (["reduce", "--model", "good.npz", "--retain", "0", "--modes", "2", "--out", "dir.npz"],
+         "--out dir.npz: is a folder; give the ROM file's name"),
+        (["check", "--rom", "rom.npz", "--model", "good.npz", "--band-hz", "-1,1"],
+         "a value that starts with '-' is written --flag=VALUE"),
+        (["compare", "--model", "good.npz", "--retain", "0", "--sizes", "2", "--tf", "1e9",
+          "--out", "cmptf"], "coarser than 1/10 of the lowest period"),
+        (["compare", "--model", "good.npz", "--retain", "0", "--sizes", "2,2", "--out", "cmp2"],
+         "--sizes: 2 is given twice"),
+        (["compare", "--model", "good.npz", "--retain", "0", "--sizes", "2", "--methods",
+          "modal,modal", "--out", "cmp2"], "--methods: modal is given twice"),
+        (["compare", "paper", "--retain", "3", "--sizes", "4"], "--retain: 'compare paper' uses"),
+        (["compare", "paper", "--subdomains", "5", "--inputs", "B0.mtx", "--sizes", "4"],
+         "--inputs, --subdomains: 'compare paper' uses"),
+        (["paper", "--bay", "-1", "--out", "pp"], "--bay must lie in (0, inf), got -1"),
+        (["paper", "--width", "0", "--out", "pp"], "--width must lie in (0, inf), got 0"),
+        (["paper", "--bay", "nan", "--out", "pp"], "--bay must be finite, got nan"),
     ],
 )  # fmt: skip
 def test_the_issues_inputs_are_refused_in_one_line(files, argv, message):
@@ -215,6 +241,8 @@ def test_the_issues_inputs_are_refused_in_one_line(files, argv, message):
         assert rc == 2 and len(err.strip().splitlines()) == 1, err
         assert message in err
         assert not Path("x.npz").exists()  # no output of a refused run, not even the ROM
+        for folder_out in ("cmptf", "cmp2", "pp"):
+            assert not Path(folder_out).exists()
 
 
 def test_a_failed_paper_leaves_no_folder(tmp_path, monkeypatch):
@@ -247,3 +275,114 @@ def test_one_shot_edge_models(files):
             good = random_model(N, seed=3)
             w = np.sort(np.linalg.eigvals(np.linalg.solve(good.M.toarray(), good.K.toarray())))
             np.testing.assert_allclose(load_rom("all.npz").omega2, w.real, rtol=1e-10)
+
+
+# ------------------------------------------------------------- issue 15's sweep
+def test_a_tolerated_asymmetry_is_symmetrised_and_said(files):
+    from partcb import StructuralModel
+
+    folder, models = files
+    K = sio.mmread(folder / "Kasym.mtx").toarray()
+    M = sio.mmread(folder / "M.mtx").tocsr()
+    with pytest.warns(RuntimeWarning, match=r"K is not symmetric \(max \|K - K'\| = .* using "
+                      r"its symmetric part \(K \+ K'\)/2"):  # fmt: skip
+        model = StructuralModel(K=sp.csr_matrix(K), M=M, symmetry_rtol=1e-6)
+    np.testing.assert_array_equal(model.K.toarray(), (K + K.T) / 2)
+    with contextlib.chdir(folder):
+        every = ",".join(map(str, range(N)))  # T = I: the ROM is the model
+        rc, err = _run(["reduce", *models["asymmetric, tolerated"], "--retain", every,
+                        "--modes", "0", "--out", "asym.npz"])  # fmt: skip
+        assert rc == 0
+        (line,) = [ln for ln in err.splitlines() if "warning" in ln]
+        assert "K is not symmetric" in line and "of max |K|" in line and "(K + K')/2" in line
+        w = sio.mmread("M.mtx").diagonal()
+        exact = np.linalg.eigvalsh((K + K.T) / 2 / np.sqrt(np.outer(w, w)))  # lumped M
+        np.testing.assert_allclose(load_rom("asym.npz").omega2, exact, rtol=1e-10)
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs /proc (Linux)")
+def test_unwritable_outputs_are_refused_before_the_work(files):
+    folder, models = files
+    with contextlib.chdir(folder):
+        red = ["reduce", *models["good"], "--retain", "0", "--modes", "2", "-q"]
+        for argv, flag in [
+            ([*red, "--out", "/proc/rom.npz"], "--out /proc/rom.npz"),
+            ([*red, "--out", "early.npz", "--check-out", "/proc/chk"], "--check-out /proc/chk"),
+            (["check", "--rom", "rom.npz", *models["good"], "--out", "/proc/c"], "--out /proc/c"),
+            (["compare", *models["good"], "--retain", "0", "--sizes", "2", "--out", "/proc/c"],
+             "--out /proc/c"),
+            (["paper", "--out", "/proc/p"], "--out /proc/p"),
+            (["example", "--out", "/proc/e"], "--out /proc/e"),
+        ]:  # fmt: skip
+            rc, err = _run(argv)
+            assert rc == 2 and f"{flag}: cannot write in /proc" in err, (argv, err)
+        assert not Path("early.npz").exists()  # refused before the ROM was made
+
+
+def test_a_reader_that_goes_away_loses_no_output(files):
+    import os
+    import subprocess
+    import sys
+
+    folder, models = files
+    # a real pipe whose reader has gone: the command finishes, writes its file, and
+    # leaves no traceback (BrokenPipeError at the first print used to abort the work)
+    script = (
+        f"{sys.executable} -m partcb reduce {' '.join(models['good'])} --retain 0,5 "
+        "--modes 4 --out piped.npz 2> err.txt | true; echo ${PIPESTATUS[0]} > rc.txt"
+    )
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).parents[1] / "src"))
+    subprocess.run(["bash", "-c", script], cwd=folder, env=env, check=True, timeout=300)
+    assert (folder / "rc.txt").read_text().strip() == "0"
+    assert "Traceback" not in (folder / "err.txt").read_text()
+    assert load_rom(folder / "piped.npz").n_r >= 6  # 4 modes, 2 retained (+ refinement)
+    # in process: stdout a pipe with no reader at all
+    r, w = os.pipe()
+    os.close(r)
+    with open(w, "w", buffering=1) as dead, contextlib.redirect_stdout(dead):
+        with contextlib.chdir(folder):
+            rc = main(["reduce", *models["good"], "--retain", "0,5", "--modes", "4",
+                       "--out", "piped2.npz"])  # fmt: skip
+    assert rc == 0 and load_rom(folder / "piped2.npz").n_r >= 6
+
+
+def test_a_reused_out_folder_keeps_no_stale_figures(files):
+    folder, models = files
+    with contextlib.chdir(folder):
+        cmp = ["compare", *models["good"], "--retain", "0", "--methods", "modal", "-q"]
+        assert _run([*cmp, "--sizes", "2,4", "--out", "reused"])[0] == 0
+        figs = sorted(p.name for p in Path("reused").glob("*.png"))
+        assert "frf_4.png" in figs and "poles_4.png" in figs
+        Path("reused/mine.png").write_bytes(b"not partcb's")  # a user's file stays
+        assert _run([*cmp, "--sizes", "2", "--out", "reused"])[0] == 0
+        now = sorted(p.name for p in Path("reused").glob("*.png"))
+        assert "frf_4.png" not in now and "poles_4.png" not in now and "frf_2.png" in now
+        assert _run([*cmp, "--sizes", "2", "--out", "reused", "--no-plots"])[0] == 0
+        assert sorted(p.name for p in Path("reused").glob("*.png")) == ["mine.png"]
+        # check: frf.png of an earlier run with plots goes with --no-plots
+        chk = ["check", "--rom", "rom.npz", *models["good"], "--out", "chk2", "-q"]
+        assert _run(chk)[0] == 0 and Path("chk2/frf.png").is_file()
+        assert _run([*chk, "--no-plots"])[0] == 0 and not Path("chk2/frf.png").exists()
+
+
+def test_stage_times_are_true(files, monkeypatch):
+    import time
+
+    import partcb.methods.budget as budget_mod
+    from partcb import reduce
+    from partcb.partition import metis_partition
+
+    solve = budget_mod.subdomain_eig
+    calls = []
+
+    def slow(*args, **kwargs):  # each fixed-interface eigen-solve takes >= 0.2 s
+        calls.append(1)
+        time.sleep(0.2)
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(budget_mod, "subdomain_eig", slow)
+    model = random_model(N, seed=3)
+    rom = reduce(model, partition=metis_partition(model, 2), n_modes=4, retained=[0, 5])
+    times = rom.info["times_s"]
+    assert len(calls) == 2 and times["subdomain_modes"] >= 0.2 * len(calls)  # was 0.00 s
+    assert "solver_load" in times and "budget" not in times

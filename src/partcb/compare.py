@@ -67,6 +67,8 @@ from .validate import integer, real
 __all__ = [
     "METHODS",
     "CompareSettings",
+    "check_methods",
+    "check_sizes",
     "evaluate",
     "method_options",
     "paper_split",
@@ -192,6 +194,17 @@ def check_sizes(sizes: Sequence[int], n_dof: int, name: str = "sizes") -> list[i
     return out
 
 
+def check_methods(methods: Sequence[str], name: str = "methods") -> list[str]:
+    """Methods of a comparison: a non-empty list of distinct names from `METHODS`."""
+    if isinstance(methods, str) or not len(methods):
+        raise ModelError(f"{name} must be a non-empty list of method names, got {methods!r}")
+    for m in methods:
+        if m not in METHODS:
+            raise ModelError(f"unknown method {m!r}; known: {', '.join(METHODS)}")
+    _no_repeats(list(methods), name)
+    return list(methods)
+
+
 def _no_repeats(items: Sequence, name: str) -> None:
     # a repeat would run (and report) the same ROM twice, as if it were another one
     seen = set()
@@ -284,12 +297,7 @@ def compare_model(
         damping_note += " (the model's C is ignored)"
     retained = retained_dofs(model) if retained is None else parse_dofs(model, retained)
     sizes = check_sizes(sizes, model.n_dof)
-    if isinstance(methods, str) or not len(methods):
-        raise ModelError(f"methods must be a non-empty list of method names, got {methods!r}")
-    for m in methods:
-        if m not in METHODS:
-            raise ModelError(f"unknown method {m!r}; known: {', '.join(METHODS)}")
-    _no_repeats(list(methods), "methods")
+    methods = check_methods(methods)
     for m in map(get_method, methods):  # load optional packages before any timing
         if m.requires:
             require(m.requires, m.requires, m.title)

@@ -199,6 +199,7 @@ def _compare(p: argparse.ArgumentParser):
         from ..compare import (
             CompareSettings,
             LQGWeights,
+            check_methods,
             check_sizes,
             compare_model,
             compare_paper,
@@ -234,6 +235,7 @@ def _compare(p: argparse.ArgumentParser):
             raise ModelError("--methods: give at least one method")
         for m in methods:
             get_method(m)
+        check_methods(methods, "--methods")
         # the library checks the same values; checked here under the flags' names first
         integer(args.k, "--k", minimum=1)
         if args.tf is not None:
@@ -267,6 +269,7 @@ def _compare(p: argparse.ArgumentParser):
             if retained.size == 0:
                 raise ModelError("nothing to retain: give --retain DOFS or --inputs B0")
             model = default_io(model, retained)
+            sizes = check_sizes(sizes, model.n_dof, "--sizes")  # before the partition's work
             partition = cli_partition(args, model)
             res = compare_model(
                 model,
