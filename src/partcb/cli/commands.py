@@ -285,6 +285,11 @@ def _compare(p: argparse.ArgumentParser):
         print(res["table"])
         for s in res["skipped"]:
             print(f"  (no {s['method']} at N_r = {s['size']}: {s['reason']})")
+        if res["reference"].get("J_full_note"):  # why J/J_full is '-': said, not left blank
+            print(f"  (no J_full: {res['reference']['J_full_note']})")
+        for r in res["runs"]:
+            if r.get("closed_loop_note"):
+                print(f"  ({r['method']} at N_r = {r['size']}: {r['closed_loop_note']})")
         print(f"\nwrote {args.out.rstrip('/')}/ ({', '.join(files)})")
         return 0
 
