@@ -66,6 +66,20 @@ def test_tol_not_reached_in_max_steps_exits_3_with_the_rom_written(folder):
     assert r.info["settings"]["refine"]["converged"] is False
 
 
+def test_target_modes_beyond_the_modal_columns_is_not_a_silent_cut(folder):
+    model = ["--model", str(folder / "m.npz")]
+    # with --modes the count is known up front: refused, nothing written
+    rom = folder / "cut.npz"
+    rc, _, err = _run(["reduce", *model, "--modes", "4", "--target-modes", "9",
+                       "--out", str(rom), "-q"])  # fmt: skip
+    assert rc == 2 and "--modes 4 keeps only 4 modal columns" in err and not rom.exists()
+    # with --fmax-hz only the budget knows: written, status 3
+    rc, _, err = _run(["reduce", *model, "--fmax-hz", "0.1", "--target-modes", "50",
+                       "--out", str(rom), "-q"])  # fmt: skip
+    n_q = load_rom(rom).info["settings"]["refine"]["n_target"]
+    assert rc == 3 and n_q < 50 and f"--target-modes 50: only {n_q} modal columns" in err
+
+
 def test_failed_sturm_count_exits_3_in_reduce_and_in_check(folder):
     # the paper's (unrefined) basis with 2 modes over 3 subdomains misses an exact mode
     rom = folder / "sturm.npz"

@@ -217,6 +217,8 @@ def _reduce(p: argparse.ArgumentParser):
     def run(args: argparse.Namespace) -> int:
         import os
 
+        import numpy as np
+
         check_out_path(args.out)
         if args.check_out:
             args.check = True  # a report folder asks for the report
@@ -247,6 +249,13 @@ def _reduce(p: argparse.ArgumentParser):
             raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
         if args.out_of_core is not None and not args.out_of_core > 0:
             raise ModelError(f"--out-of-core takes a positive MB budget, got {args.out_of_core}")
+        if args.target_modes is not None and args.modes is not None:
+            n_q = sum(np.atleast_1d(parse_modes(args.modes)))
+            if args.target_modes > n_q:  # it would be cut to n_q without a word
+                raise ModelError(
+                    f"--target-modes {args.target_modes}: --modes {args.modes} keeps only "
+                    f"{n_q} modal columns to certify"
+                )
         stages = Stages(args, ["load", "partition", "reduce", "save"])
         try:
             model, rom, times, sturm = _reduce_run(args, stages)
@@ -254,6 +263,9 @@ def _reduce(p: argparse.ArgumentParser):
             stages.close()
         unmet = _report(args, model, rom, times, sturm)
         unmet += unmet_certificates(rom.info.get("refine"), sturm)
+        n_cert = (rom.info.get("refine") or {}).get("n_target", 0)
+        if args.tol and args.target_modes and n_cert < args.target_modes:  # --fmax-hz budget
+            unmet.append(f"--target-modes {args.target_modes}: only {n_cert} modal columns")
         return certificate_status("reduce", f"ROM written to {args.out}", unmet)
 
     def _reduce_run(args: argparse.Namespace, stages: Stages):
