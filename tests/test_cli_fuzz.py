@@ -232,6 +232,12 @@ def test_the_cli_answers_or_refuses_in_one_line(files, case):
         (["paper", "--bay", "-1", "--out", "pp"], "--bay must lie in (0, inf), got -1"),
         (["paper", "--width", "0", "--out", "pp"], "--width must lie in (0, inf), got 0"),
         (["paper", "--bay", "nan", "--out", "pp"], "--bay must be finite, got nan"),
+        (["check", "--rom", "good.npz", "--model", "good.npz"],
+         "give it as --model, and a ROM file as --rom"),
+        (["check", "--rom", "rom.npz", "--model", "good.npz", "--n-freq", "100000000"],
+         "--n-freq must be at most 100000"),
+        (["reduce", "--model", "good.npz", "--retain", "0", "--modes", "2", "--target-modes",
+          "3", "--out", "x.npz"], "--target-modes 3: --modes 2 keeps only 2 modal columns"),
     ],
 )  # fmt: skip
 def test_the_issues_inputs_are_refused_in_one_line(files, argv, message):

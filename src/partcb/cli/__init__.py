@@ -72,6 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
 FLAG_NAMES = {
     "raise symmetry_rtol": "raise --symmetry-rtol",
     "Use free_free='auto'": "Drop --no-free-free",
+    "use load_model for models": "give it as --model, and a ROM file as --rom",
 }
 
 

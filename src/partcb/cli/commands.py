@@ -81,6 +81,10 @@ def _paper(p: argparse.ArgumentParser):
 
 
 # --------------------------------------------------------------------------- check
+#: Most FRF samples ``partcb check --n-freq`` takes.
+CHECK_MAX_FREQ = 100_000
+
+
 @command("check", "evidence report of an existing ROM against its full model")
 def _check(p: argparse.ArgumentParser):
     p.add_argument("--rom", required=True, metavar="FILE", help="ROM file written by reduce")
@@ -117,7 +121,8 @@ def _check(p: argparse.ArgumentParser):
         from ..report import write_check
 
         integer(args.k, "--k", minimum=1)
-        integer(args.n_freq, "--n-freq", minimum=1)
+        # each sample is a complex solve of the full model: past this it runs for hours
+        integer(args.n_freq, "--n-freq", minimum=1, maximum=CHECK_MAX_FREQ)
         if args.out:
             check_out_dir(args.out)
         band = None
