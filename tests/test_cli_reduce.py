@@ -336,7 +336,7 @@ def _bad_cases(tmp_path, m):
     )
     ok = ["-K", tmp_path / "K.mtx", "-M", tmp_path / "M.mtx"]
     yield "retain range", [*ok, "--retain", "12,99999"], "out of range"
-    yield "retain label", [*ok, "--retain", "12,77:UQ"], "DOF label '77:UQ': this model has no node labels"
+    yield "retain label", [*ok, "--retain", "12,77:UQ"], "'77:UQ': this model has no node labels"
     yield "too many modes", [*ok, "--retain", "12", "--modes", "500,5"], "cannot keep 500"
     yield "too many total", [*ok, "--retain", "12", "--modes", "100000"], "cannot keep 100000"
     yield "empty subdomain (metis)", [*ok, "--retain", "12", "--subdomains", "10000"], "empty"
