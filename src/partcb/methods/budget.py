@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ModelError
-from ..linalg import eigen, spectrum
+from ..linalg import eigen, factorize, spectrum
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
 from ..refine import DEFAULT_MAX_STEPS
@@ -540,7 +540,7 @@ def budgeted_basis(
     # the back end's one-time load (MKL's is seconds) is a stage of its own, not part of
     # the first eigen-solve that would otherwise trigger it
     t0 = time.perf_counter()
-    solvers.factorize(sp.identity(2, format="csr"), solver=solver)
+    factorize(sp.identity(2, format="csr"), solver=solver)
     t_load = time.perf_counter() - t0
     t0 = time.perf_counter()
     budget = mode_budget(
