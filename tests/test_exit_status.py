@@ -81,26 +81,28 @@ def test_target_modes_beyond_the_modal_columns_is_not_a_silent_cut(folder):
 
 
 def test_failed_sturm_count_exits_3_in_reduce_and_in_check(folder):
-    # the paper's (unrefined) basis with 2 modes over 3 subdomains misses an exact mode
+    # the paper's (unrefined) basis with 6 modes over 3 subdomains misses exact modes
+    save_model(random_model(40, seed=2), folder / "m2.npz")
     rom = folder / "sturm.npz"
-    model = ["--model", str(folder / "m.npz")]
-    rc, _, err = _run(["reduce", *model, "--subdomains", "3", "--modes", "2", "--tol", "0",
+    model = ["--model", str(folder / "m2.npz")]
+    rc, _, err = _run(["reduce", *model, "--subdomains", "3", "--modes", "6", "--tol", "0",
                        "--sturm", "--out", str(rom), "-q"])  # fmt: skip
-    assert rc == 3 and "the --sturm count finds 2 exact modes below" in err
-    assert "the ROM has 1" in err and len(err.strip().splitlines()) == 1
+    assert rc == 3 and "--sturm: Sturm check FAILED: 14 exact modes below" in err
+    assert "the ROM has 8 (6 missing" in err and len(err.strip().splitlines()) == 1
     r = load_rom(rom)
-    # independent: the dense spectrum has 2 modes below the ROM's second eigenvalue
-    w = _exact_omega2()
-    assert np.sum(w < r.omega2[1]) == 2 and r.omega2[0] > w[1]
+    # independent: the dense spectrum has 14 modes below the ROM's eighth eigenvalue
+    m = random_model(40, seed=2)
+    w = sla.eigh(m.K.toarray(), m.M.toarray(), eigvals_only=True)
+    assert r.n_r == 8 and np.sum(w < r.omega2[7]) == 14
     # partcb check --sturm of the same ROM: the report is written and the status is 3
     chk = folder / "chk"
-    rc, out, err = _run(["check", "--rom", str(rom), *model, "--k", "1", "--sturm",
+    rc, out, err = _run(["check", "--rom", str(rom), *model, "--k", "8", "--sturm",
                          "--out", str(chk), "--no-plots", "-q"])  # fmt: skip
     assert rc == 3 and "Sturm check FAILED" in out
-    assert f"report written to {chk}" in err and "--sturm count finds" in err
+    assert f"report written to {chk}" in err and "--sturm: Sturm check FAILED" in err
     assert (chk / "check.json").is_file() and (chk / "check.md").is_file()
     # the same check without --sturm asks for no certificate: status 0
-    rc, _, err = _run(["check", "--rom", str(rom), *model, "--k", "1", "--no-plots", "-q"])
+    rc, _, err = _run(["check", "--rom", str(rom), *model, "--k", "8", "--no-plots", "-q"])
     assert rc == 0 and err == ""
 
 

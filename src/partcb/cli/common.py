@@ -93,8 +93,6 @@ def unmet_certificates(refine: dict | None = None, sturm: dict | None = None) ->
     sturm : dict, optional
         A `partcb.certify.SturmResult` dict (present only where ``--sturm`` asked for one).
     """
-    import math
-
     unmet = []
     if refine is not None and not refine["converged"]:
         bad = refine["uncertified_modes"]
@@ -102,12 +100,10 @@ def unmet_certificates(refine: dict | None = None, sturm: dict | None = None) ->
             f"--tol {refine['tol']:g} not reached in {refine['steps']} refinement steps by "
             f"{len(bad)} of the lowest {refine['n_target']} modes (raise --max-steps)"
         )
-    if sturm is not None and not sturm["passed"]:
-        f_hz = math.sqrt(max(sturm["sigma"], 0.0)) / (2 * math.pi)
-        unmet.append(
-            f"the --sturm count finds {sturm['n_below']} exact modes below {f_hz:.4g} Hz, "
-            f"the ROM has {sturm['n_rom_below']}"
-        )
+    if sturm is not None and not sturm["passed"]:  # failed, or inconclusive
+        from ..certify import SturmResult
+
+        unmet.append(f"--sturm: {SturmResult.from_dict(sturm).summary()}")
     return unmet
 
 
