@@ -54,8 +54,10 @@ def test_reduce_equals_the_cli(truss_files, tmp_path, argv, kwargs):
         + argv
         + ["--solver", "splu", "--out", str(out), "-q"]
     )
-    assert rc == 0
     cli = load_rom(out)
+    refine = cli.info["settings"]["refine"]
+    # exit status 3: written, but --tol not reached within --max-steps (one step here)
+    assert rc == (3 if refine is not None and not refine["converged"] else 0)
     # no tol: the API's default is the CLI's (refined to 1e-6)
     api = partcb.reduce(model, partition=part, solver="splu", **kwargs)
     # bit-identical: the CLI runs this very call

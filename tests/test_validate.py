@@ -51,7 +51,7 @@ def test_complex_and_bool_matrices_refused(model):
     "kwargs, match",
     [
         ({"retained": [1.5]}, "not an integer"),
-        ({"retained": ["28:UX"]}, "unknown DOF label"),
+        ({"retained": ["28:UX"]}, "DOF label '28:UX': this model has no node labels"),
         ({"retained": [True]}, "index or a node:direction"),
         ({"retained": [N]}, "out of range"),
         ({"n_modes": [2.5, 3]}, r"n_modes\[0\] must be an integer"),
