@@ -369,6 +369,7 @@ def test_a_reused_out_folder_keeps_no_stale_figures(files):
         chk = ["check", "--rom", "rom.npz", *models["good"], "--out", "chk2", "-q"]
         assert _run(chk)[0] == 0 and Path("chk2/frf.png").is_file()
         assert _run([*chk, "--no-plots"])[0] == 0 and not Path("chk2/frf.png").exists()
+        assert not Path("chk2/frf_bound.png").exists()
 
 
 def test_stage_times_are_true(files, monkeypatch):

@@ -24,7 +24,7 @@ __all__ = [
 
 
 #: Every figure `write_check` may write (the ones a run does not write are removed).
-CHECK_FIGURES = ("frf.png", "mac.png")
+CHECK_FIGURES = ("frf.png", "frf_bound.png", "mac.png")
 
 
 def remove_stale_figures(
