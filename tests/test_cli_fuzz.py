@@ -207,7 +207,7 @@ def test_the_cli_answers_or_refuses_in_one_line(files, case):
           "--out", "x.npz"], "rescale the units"),
         (["reduce", "--model", "good.npz", "--retain", "0", "--modes", "2", "--out", "x.npz",
           "--check-out", "good.npz"], "--check-out good.npz: exists and is not a folder"),
-        # issue 15's sweep: true messages, conflicts and bad values refused up front
+        # true messages, conflicts and bad values refused up front
         (["reduce", "--model", "good.npz", "--retain=-1", "--modes", "2", "--out", "x.npz"],
          "DOF index -1 is out of range (the model has 12 DOF)"),
         (["reduce", "--model", "good.npz", "--retain", "1.5", "--modes", "2", "--out", "x.npz"],
@@ -283,7 +283,7 @@ def test_one_shot_edge_models(files):
             np.testing.assert_allclose(load_rom("all.npz").omega2, w.real, rtol=1e-10)
 
 
-# ------------------------------------------------------------- issue 15's sweep
+# ------------------------- accepted inputs said, outputs checked first, nothing lost
 def test_a_tolerated_asymmetry_is_symmetrised_and_said(files):
     from partcb import StructuralModel
 

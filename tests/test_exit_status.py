@@ -1,4 +1,4 @@
-"""Exit statuses a script can trust (issue 15 #5): 0 all done, 2 refused, 3 written but uncertified.
+"""CLI exit statuses a script can trust: 0 all done, 2 refused, 3 written but uncertified.
 
 Each case runs the CLI on a small model, asserts the status, the one stderr line that
 says why, and that the output was written (3) or not (2).

@@ -1,7 +1,5 @@
 """LQG costs and Gramians on a physically scaled structure, against independent references.
 
-Issue 15 #1.
-
 A steel lattice of 1 cm cells (omega from 6e4 to 5e5 rad/s, static gain ~3e-8 m/N): the
 modal state ``[zeta; zeta']`` spans ten decades, and a Lyapunov solve in it gave
 negative costs (``J_full = -3.7e6``; it is 3.8e5). The references here solve the same
