@@ -13,6 +13,7 @@ theme:
 nav:
   - Home: index.md
   - Command line: cli.md
+  - Exit statuses: exit-status.md
   - Python API: python-api.md
   - Control-grade evidence: evidence.md
   - The paper, reproduced: paper.md
