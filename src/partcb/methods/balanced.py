@@ -114,7 +114,12 @@ def balanced_model(
     sys = control.ss(A, B, C, D)
     t1 = time.perf_counter()
     try:  # slycot reports a failed solve as a RuntimeError (SlycotError)
-        hsv = np.real(control.hsvd(sys))
+        with np.errstate(invalid="ignore"):  # see the NaN below
+            hsv = np.real(control.hsvd(sys))
+        # a Hankel singular value whose square came out negative by round-off is a NaN
+        # from hsvd: it is below the round-off level sqrt(eps) * hsv_max, so count it
+        # at that level (the a-priori bound 2 * sum(discarded) stays an upper bound)
+        hsv = np.where(np.isfinite(hsv), hsv, np.sqrt(np.finfo(float).eps) * np.nanmax(hsv))
         t2 = time.perf_counter()
         if order == A.shape[0]:
             Ar, Br, Cr = A, B, C
