@@ -10,7 +10,13 @@ from hypothesis import strategies as st
 import partcb
 from partcb.compare import method_options
 from partcb.errors import CertificateError
-from partcb.frfbound import frf_error_bound, rayleigh_coefficients, rho_global
+from partcb.frfbound import (
+    _misfit_gram_term,
+    frf_error_bound,
+    rayleigh_coefficients,
+    residual_data,
+    rho_global,
+)
 from partcb.linalg import dense_modes
 from partcb.methods import reduce
 from partcb.partition import Partition
@@ -118,8 +124,35 @@ def test_paper_truss_targets():
         assert fb.sturm is not None and fb.sturm["passed"]
     assert medians[0] <= 10
     # refined: the residuals are 1e-10, the bound is then the ROM's damping misfit on
-    # its unrefined top modes (measured 40x the true error)
-    assert medians[1e-10] <= 60
+    # its unrefined top modes (measured 26x the true error; 40x with the entrywise bound
+    # of the misfit)
+    assert medians[1e-10] <= 30
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_misfit_gram_term_bounds_the_exact_misfit(seed):
+    # D = X' C_xi X - 2 xi sqrt(Theta) from the dense modes, against its Gram bound, for
+    # random complex coefficients (and the entrywise bound it must not exceed by much)
+    model = random_model(30, seed=seed, n_in=2)
+    rng = np.random.default_rng(seed)
+    T = rng.standard_normal((30, 8))
+    rom = project(model, Basis(T, np.unique(model.B0.tocoo().row)), method="random")
+    xi = 0.05
+    d = residual_data(model, rom, xi=xi)
+    lam, Phi = dense_modes(model.K.toarray(), model.M.toarray())
+    C = Phi.T @ (model.M @ (T @ rom.Phi))
+    D = 2 * xi * (C.T @ (np.sqrt(lam)[:, None] * C) - np.diag(np.sqrt(d.theta)))
+    sq = np.sqrt(d.theta)
+    cauchy = 1 / (sq[:, None] + sq[None, :])
+    Y = rng.standard_normal((1, 8, 3)) + 1j * rng.standard_normal((1, 8, 3))
+    Z = rng.standard_normal((1, 8, 2)) + 1j * rng.standard_normal((1, 8, 2))
+    w = np.array([1.7])
+    bound = _misfit_gram_term(d, w, Y, Z, cauchy)[0]
+    exact = w[0] * np.abs(Z[0].T @ D @ Y[0])
+    assert np.all(exact <= bound * (1 + 1e-10))
+    # the quadratic forms alone (z = y) are within the Loewner factor of the truth
+    diag = _misfit_gram_term(d, w, Y, Y, cauchy)[0].diagonal()
+    assert np.all(w[0] * np.abs(np.einsum("nk,nm,mk->k", Y[0].conj(), D, Y[0])) <= diag)
 
 
 def test_balanced_truncation_hankel_bound():

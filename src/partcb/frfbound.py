@@ -77,6 +77,9 @@ class ResidualData:
         ``||K x_k - theta_k M x_k||_{K^-1}`` of every ROM mode.
     e_m : ndarray, shape (N_r,)
         ``||K^-1 (K x_k - theta_k M x_k)||_M`` of every ROM mode.
+    E : ndarray, shape (N_r, N_r)
+        Gram matrix ``R' K^-1 R`` of those eigen-residuals (``R = K X - M X Theta``, round-off
+        not included: it is ``theta_k fl_M,k`` per column); ``e_k <= sqrt(E_kk) + theta_k fl_M,k``.
     spectrum : Spectrum
     sturm : dict or None
         The Sturm count that proved `spectrum` (`SturmResult.to_dict`).
@@ -101,6 +104,7 @@ class ResidualData:
     e_m: np.ndarray
     spectrum: Spectrum
     sturm: dict | None
+    E: np.ndarray | None = None
 
     @property
     def xi_min(self) -> float:
@@ -315,6 +319,7 @@ def residual_data(
         e_m=e_m,
         spectrum=spec,
         sturm=sturm,
+        E=theta[:, None] * Gam[iM, iM] * theta[None, :],
     )
 
 
@@ -349,8 +354,11 @@ def _galerkin_bound(d: ResidualData, omega: np.ndarray):
     ck = 2 * d.xi * np.minimum(d.e / (sq + lam_lo), d.e_m)
     m_p = w[:, None] * np.einsum("n,wnp->wp", ck, np.abs(Yp))
     m_d = w[:, None] * np.einsum("n,wnq->wq", ck, np.abs(Zd))
-    Bm = 2 * d.xi * np.outer(d.e, d.e) / (sq[:, None] + sq[None, :])
+    cauchy = 1 / (sq[:, None] + sq[None, :])
+    Bm = 2 * d.xi * np.outer(d.e, d.e) * cauchy
     t = w[:, None, None] * np.einsum("wnq,nk,wkp->wqp", np.abs(Zd), Bm, np.abs(Yp))
+    if d.E is not None:
+        t = np.minimum(t, _misfit_gram_term(d, w, Yp, Zd, cauchy))
     rho = d.rho(w)
     r = rho[:, None, None]
     main = r * (a_d[:, :, None] + m_d[:, :, None]) * (a_p[:, None, :] + m_p[:, None, :]) + t
@@ -359,6 +367,38 @@ def _galerkin_bound(d: ResidualData, omega: np.ndarray):
     absum = np.einsum("wqn,wnp->wqp", np.abs(c_out), np.abs(Yp))
     floor = (full - main) + ROUNDOFF * th.size * absum
     return main + floor, floor, G_r, rho
+
+
+def _misfit_gram_term(d: ResidualData, w, Yp, Zd, cauchy) -> np.ndarray:
+    """``w |z' D y|`` bounded with the whole Gram matrix of the eigen-residuals.
+
+    ``D = X' C_xi X - 2 xi sqrt(Theta)`` is the damping misfit in the ROM's modes. With the
+    residual coefficients ``R = Lambda C - C Theta`` in the exact modes (``C = Phi' M X``)
+    and ``sqrt(lambda) = (2/pi) int_0^inf lambda / (lambda + s^2) ds``, exactly
+
+        D = -(4 xi / pi) int_0^inf s^2 (Theta + s^2)^-1 Q(s) (Theta + s^2)^-1 ds,
+        Q(s) = R' (Lambda + s^2)^-1 R,   0 <= Q(s) <= R' Lambda^-1 R = E  (Loewner order),
+
+    so ``|z' D y| <= sqrt(z^H P z) sqrt(y^H P y)`` (Cauchy-Schwarz in the form and in ``s``)
+    with ``P = 2 xi E o [1 / (sqrt(theta_k) + sqrt(theta_l))]`` (Hadamard product; the
+    integral of the weights is that Cauchy kernel). The round-off of the computed ``E``
+    (``theta_k fl_M,k`` per column in the K^-1 norm) is added by Minkowski's inequality.
+    Sharper than the entrywise ``|D_kl| <= 2 xi e_k e_l / (sqrt(theta_k) + sqrt(theta_l))``
+    where the residuals of different modes point in different directions.
+    """
+    E = 0.5 * (d.E + d.E.T)
+    lam, U = np.linalg.eigh(E * cauchy)
+    Lh = np.sqrt(np.clip(lam, 0, None))[:, None] * U.T  # ||Lh v||^2 >= v^H (E o cauchy) v
+    phi = d.theta * d.fl_M
+    Pf = np.outer(phi, phi) * cauchy  # entrywise >= 0: |v|' Pf |v| bounds the round-off
+
+    def half(V):  # sqrt(v^H (E o cauchy) v) for the columns of V (n_w, N_r, k), inflated
+        exact = np.linalg.norm(np.einsum("mn,wnk->wmk", Lh, V), axis=1)
+        a = np.abs(V)
+        return exact + np.sqrt(np.einsum("wnk,nl,wlk->wk", a, Pf, a))
+
+    hp, hd = half(Yp), half(Zd)
+    return 2 * d.xi * w[:, None, None] * hd[:, :, None] * hp[:, None, :]
 
 
 def frf_error_bound(
