@@ -124,9 +124,9 @@ def test_paper_truss_targets():
         assert fb.sturm is not None and fb.sturm["passed"]
     assert medians[0] <= 10
     # refined: the residuals are 1e-10, the bound is then the ROM's damping misfit on
-    # its unrefined top modes (measured 26x the true error; 40x with the entrywise bound
+    # its unrefined top modes (measured 20x the true error; 40x with the entrywise bound
     # of the misfit)
-    assert medians[1e-10] <= 30
+    assert medians[1e-10] <= 22
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])

@@ -80,6 +80,9 @@ class ResidualData:
     E : ndarray, shape (N_r, N_r)
         Gram matrix ``R' K^-1 R`` of those eigen-residuals (``R = K X - M X Theta``, round-off
         not included: it is ``theta_k fl_M,k`` per column); ``e_k <= sqrt(E_kk) + theta_k fl_M,k``.
+    F0, fl_F0 : ndarray, shape (N_r, N_r), (N_r,), or None
+        Gram matrix ``R' M^-1 R`` and the round-off of its columns (``||.||_{M^-1}``); None
+        where ``M`` is singular.
     spectrum : Spectrum
     sturm : dict or None
         The Sturm count that proved `spectrum` (`SturmResult.to_dict`).
@@ -105,6 +108,8 @@ class ResidualData:
     spectrum: Spectrum
     sturm: dict | None
     E: np.ndarray | None = None
+    F0: np.ndarray | None = None
+    fl_F0: np.ndarray | None = None
 
     @property
     def xi_min(self) -> float:
@@ -296,6 +301,7 @@ def residual_data(
     # ||K^-1 r_k||_M: with ||K^-1 r_k||_K it bounds the damping misfit of mode k
     PM = P[:, iM]
     e_m = theta * np.sqrt(np.clip(np.einsum("ij,ij->j", PM, M @ PM), 0, None)) + theta * fl[iM]
+    F0, fl_F0 = _mass_gram(K, M, X, theta, solver)
     c1 = np.asarray(rom.S1_red @ rom.Phi)
     c2 = np.zeros_like(c1) if rom.S2_red is None else np.asarray(rom.S2_red @ rom.Phi)
     zq = np.zeros((Lt.shape[0], q))
@@ -320,7 +326,27 @@ def residual_data(
         spectrum=spec,
         sturm=sturm,
         E=theta[:, None] * Gam[iM, iM] * theta[None, :],
+        F0=F0,
+        fl_F0=fl_F0,
     )
+
+
+def _mass_gram(K, M, X, theta, solver):
+    """``R' M^-1 R`` of the eigen-residuals ``R = K X - M X Theta``, and its round-off.
+
+    One factorization of ``M``; ``(None, None)`` where ``M`` is singular.
+    """
+    try:
+        FM = factorize(M, solver=solver, name="M")
+    except SingularMatrixError:
+        return None, None
+    KX = K @ X
+    U = FM.solve(np.asfortranarray(KX))  # M^-1 K X
+    V = U - X * theta[None, :]  # M^-1 R
+    F0 = V.T @ (M @ V)
+    norm_u = np.sqrt(np.clip(np.einsum("ij,ij->j", U, KX), 0, None))  # ||M^-1 K x_k||_M
+    fl = ROUNDOFF * np.sqrt(K.shape[0]) * (norm_u + theta)
+    return 0.5 * (F0 + F0.T), fl
 
 
 def _galerkin_bound(d: ResidualData, omega: np.ndarray):
@@ -370,35 +396,47 @@ def _galerkin_bound(d: ResidualData, omega: np.ndarray):
 
 
 def _misfit_gram_term(d: ResidualData, w, Yp, Zd, cauchy) -> np.ndarray:
-    """``w |z' D y|`` bounded with the whole Gram matrix of the eigen-residuals.
+    """``w |z' D y|`` bounded with the whole Gram matrices of the eigen-residuals.
 
     ``D = X' C_xi X - 2 xi sqrt(Theta)`` is the damping misfit in the ROM's modes. With the
     residual coefficients ``R = Lambda C - C Theta`` in the exact modes (``C = Phi' M X``)
     and ``sqrt(lambda) = (2/pi) int_0^inf lambda / (lambda + s^2) ds``, exactly
 
         D = -(4 xi / pi) int_0^inf s^2 (Theta + s^2)^-1 Q(s) (Theta + s^2)^-1 ds,
-        Q(s) = R' (Lambda + s^2)^-1 R,   0 <= Q(s) <= R' Lambda^-1 R = E  (Loewner order),
+        Q(s) = R' (Lambda + s^2)^-1 R,
 
-    so ``|z' D y| <= sqrt(z^H P z) sqrt(y^H P y)`` (Cauchy-Schwarz in the form and in ``s``)
-    with ``P = 2 xi E o [1 / (sqrt(theta_k) + sqrt(theta_l))]`` (Hadamard product; the
-    integral of the weights is that Cauchy kernel). The round-off of the computed ``E``
-    (``theta_k fl_M,k`` per column in the K^-1 norm) is added by Minkowski's inequality.
-    Sharper than the entrywise ``|D_kl| <= 2 xi e_k e_l / (sqrt(theta_k) + sqrt(theta_l))``
-    where the residuals of different modes point in different directions.
+    so ``|z' D y| <= 2 xi sqrt(z^H P z) sqrt(y^H P y)`` (Cauchy-Schwarz in the form and in
+    ``s``) for any ``P`` that bounds the integral of ``Q`` in the Loewner order:
+
+    - ``Q(s) <= R' Lambda^-1 R = E`` gives ``P = E o [1 / (a_k + a_l)]``
+      (``a_k = sqrt(theta_k)``; Hadamard product; the integral of the weights);
+    - splitting ``v = t(s) v + (1 - t(s)) v`` with ``t_k = theta_k / (theta_k + s^2)`` and
+      ``(p + q)^2 / (lambda + s^2) <= p^2 / lambda + q^2 / s^2`` gives
+      ``P = E o [a_k a_l / (2 (a_k + a_l)^3)] + F0 o [1 / (2 (a_k + a_l)^3)]``,
+      ``F0 = R' M^-1 R``: exact where the residual lies at ``lambda = theta``, where the
+      first form is 4x too large.
+
+    The round-off of the computed Gram matrices is added column by column by Minkowski's
+    inequality. The smaller of the two forms is returned per pair.
     """
-    E = 0.5 * (d.E + d.E.T)
-    lam, U = np.linalg.eigh(E * cauchy)
-    Lh = np.sqrt(np.clip(lam, 0, None))[:, None] * U.T  # ||Lh v||^2 >= v^H (E o cauchy) v
-    phi = d.theta * d.fl_M
-    Pf = np.outer(phi, phi) * cauchy  # entrywise >= 0: |v|' Pf |v| bounds the round-off
+    a = np.sqrt(d.theta)
+    s3 = 1 / (2 * (a[:, None] + a[None, :]) ** 3)
+    forms = [[(d.E, d.theta * d.fl_M, cauchy)]]
+    if d.F0 is not None:
+        forms.append([(d.E, d.theta * d.fl_M, np.outer(a, a) * s3), (d.F0, d.fl_F0, s3)])
 
-    def half(V):  # sqrt(v^H (E o cauchy) v) for the columns of V (n_w, N_r, k), inflated
-        exact = np.linalg.norm(np.einsum("mn,wnk->wmk", Lh, V), axis=1)
-        a = np.abs(V)
-        return exact + np.sqrt(np.einsum("wnk,nl,wlk->wk", a, Pf, a))
+    def half(V, parts):  # sqrt(v^H P v) for the columns of V (n_w, N_r, k), inflated
+        sq = 0.0
+        for G, phi, ker in parts:
+            lam, U = np.linalg.eigh(0.5 * (G + G.T) * ker)
+            Lh = np.sqrt(np.clip(lam, 0, None))[:, None] * U.T  # ||Lh v||^2 >= v^H (G o ker) v
+            absv = np.abs(V)
+            fl = np.sqrt(np.einsum("wnk,nl,wlk->wk", absv, np.outer(phi, phi) * ker, absv))
+            sq = sq + (np.linalg.norm(np.einsum("mn,wnk->wmk", Lh, V), axis=1) + fl) ** 2
+        return np.sqrt(sq)
 
-    hp, hd = half(Yp), half(Zd)
-    return 2 * d.xi * w[:, None, None] * hd[:, :, None] * hp[:, None, :]
+    t = [half(Zd, f)[:, :, None] * half(Yp, f)[:, None, :] for f in forms]
+    return 2 * d.xi * w[:, None, None] * np.minimum.reduce(t)
 
 
 def frf_error_bound(
