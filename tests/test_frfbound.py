@@ -124,9 +124,9 @@ def test_paper_truss_targets():
         assert fb.sturm is not None and fb.sturm["passed"]
     assert medians[0] <= 10
     # refined: the residuals are 1e-10, the bound is then the ROM's damping misfit on
-    # its unrefined top modes (measured 20x the true error; 40x with the entrywise bound
+    # its unrefined top modes (measured 16x the true error; 40x with the entrywise bound
     # of the misfit)
-    assert medians[1e-10] <= 22
+    assert medians[1e-10] <= 18
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
@@ -150,6 +150,14 @@ def test_misfit_gram_term_bounds_the_exact_misfit(seed):
     bound = _misfit_gram_term(d, w, Y, Z, cauchy)[0]
     exact = w[0] * np.abs(Z[0].T @ D @ Y[0])
     assert np.all(exact <= bound * (1 + 1e-10))
+    # the first-order split of the misfit: C_xi x_k = 2 xi sqrt(theta_k) M x_k +
+    # (xi / sqrt(theta_k)) R_k - rem_k, ||rem_k||_{K^-1} <= (xi / sqrt(theta_k)) g2_k / theta_k
+    rho_ = lam[:, None] * C - C * d.theta[None, :]
+    g2 = np.sqrt(np.sum(rho_**2 * (lam[:, None] - d.theta[None, :]) ** 2 / lam[:, None], axis=0))
+    assert np.allclose(d.g2, g2, rtol=1e-6, atol=1e-12 * g2.max())
+    rem = C * (np.sqrt(lam)[:, None] - sq[None, :] - (lam[:, None] - d.theta) / (2 * sq))
+    rem_norm = 2 * xi * np.sqrt(np.sum(rem**2 / lam[:, None], axis=0))  # K^-1 norm of M Phi rem
+    assert np.all(rem_norm <= xi / sq * d.g2 / d.theta * (1 + 1e-10))
     # the quadratic forms alone (z = y) are within the Loewner factor of the truth
     diag = _misfit_gram_term(d, w, Y, Y, cauchy)[0].diagonal()
     assert np.all(w[0] * np.abs(np.einsum("nk,nm,mk->k", Y[0].conj(), D, Y[0])) <= diag)

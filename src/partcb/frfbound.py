@@ -83,6 +83,9 @@ class ResidualData:
     F0, fl_F0 : ndarray, shape (N_r, N_r), (N_r,), or None
         Gram matrix ``R' M^-1 R`` and the round-off of its columns (``||.||_{M^-1}``); None
         where ``M`` is singular.
+    g2 : ndarray, shape (N_r,), or None
+        ``||(K M^-1 - theta_k) r_k||_{K^-1}`` of every eigen-residual, round-off included
+        (None where ``M`` is singular).
     spectrum : Spectrum
     sturm : dict or None
         The Sturm count that proved `spectrum` (`SturmResult.to_dict`).
@@ -110,6 +113,7 @@ class ResidualData:
     E: np.ndarray | None = None
     F0: np.ndarray | None = None
     fl_F0: np.ndarray | None = None
+    g2: np.ndarray | None = None
 
     @property
     def xi_min(self) -> float:
@@ -301,7 +305,7 @@ def residual_data(
     # ||K^-1 r_k||_M: with ||K^-1 r_k||_K it bounds the damping misfit of mode k
     PM = P[:, iM]
     e_m = theta * np.sqrt(np.clip(np.einsum("ij,ij->j", PM, M @ PM), 0, None)) + theta * fl[iM]
-    F0, fl_F0 = _mass_gram(K, M, X, theta, solver)
+    F0, fl_F0, g2 = _mass_gram(K, M, X, theta, solver, -theta * PM, e)
     c1 = np.asarray(rom.S1_red @ rom.Phi)
     c2 = np.zeros_like(c1) if rom.S2_red is None else np.asarray(rom.S2_red @ rom.Phi)
     zq = np.zeros((Lt.shape[0], q))
@@ -328,25 +332,32 @@ def residual_data(
         E=theta[:, None] * Gam[iM, iM] * theta[None, :],
         F0=F0,
         fl_F0=fl_F0,
+        g2=g2,
     )
 
 
-def _mass_gram(K, M, X, theta, solver):
+def _mass_gram(K, M, X, theta, solver, Kinv_R, e):
     """``R' M^-1 R`` of the eigen-residuals ``R = K X - M X Theta``, and its round-off.
 
-    One factorization of ``M``; ``(None, None)`` where ``M`` is singular.
+    Also ``||(K M^-1 - theta_k) r_k||_{K^-1} = ||M^-1 r_k - theta_k K^-1 r_k||_K`` (given
+    ``K^-1 R`` and its K-norms ``e``). One factorization of ``M``; ``(None, None, None)``
+    where ``M`` is singular.
     """
     try:
         FM = factorize(M, solver=solver, name="M")
     except SingularMatrixError:
-        return None, None
+        return None, None, None
     KX = K @ X
     U = FM.solve(np.asfortranarray(KX))  # M^-1 K X
     V = U - X * theta[None, :]  # M^-1 R
     F0 = V.T @ (M @ V)
     norm_u = np.sqrt(np.clip(np.einsum("ij,ij->j", U, KX), 0, None))  # ||M^-1 K x_k||_M
     fl = ROUNDOFF * np.sqrt(K.shape[0]) * (norm_u + theta)
-    return 0.5 * (F0 + F0.T), fl
+    Wv = V - Kinv_R * theta[None, :]
+    g2 = np.sqrt(np.clip(np.einsum("ij,ij->j", Wv, K @ Wv), 0, None))
+    norm_ku = np.sqrt(np.clip(np.einsum("ij,ij->j", U, K @ U), 0, None))  # ||M^-1 K x_k||_K
+    g2 = g2 + ROUNDOFF * np.sqrt(K.shape[0]) * (norm_ku + theta**1.5 + theta * e)
+    return 0.5 * (F0 + F0.T), fl, g2
 
 
 def _galerkin_bound(d: ResidualData, omega: np.ndarray):
@@ -362,15 +373,6 @@ def _galerkin_bound(d: ResidualData, omega: np.ndarray):
     c_out = d.c1[None] + 1j * w[:, None, None] * d.c2[None]  # (n_w, q, N_r)
     Zd = np.transpose(c_out, (0, 2, 1)) / dr[:, :, None]  # (n_w, N_r, q)
     G_r = np.einsum("wqn,wnp->wqp", c_out, Yp)
-    # coefficient of the mass block: (w^2 - i w (a + 2 xi sqrt(theta))) per ROM mode
-    coef = w[:, None] ** 2 - 1j * w[:, None] * (d.a + 2 * d.xi * sq)[None, :]
-    cY, cZ = coef[:, :, None] * Yp, coef[:, :, None] * Zd
-    Vp = d.L_B[None] + np.einsum("mn,wnp->wmp", d.L_M, cY)
-    Vd = d.L_1[None] + 1j * w[:, None, None] * d.L_2[None] + np.einsum("mn,wnq->wmq", d.L_M, cZ)
-    a_p = np.linalg.norm(Vp, axis=1)  # (n_w, p)
-    a_d = np.linalg.norm(Vd, axis=1)  # (n_w, q)
-    f_p = d.fl_B[None] + np.einsum("n,wnp->wp", d.fl_M, np.abs(cY))
-    f_d = d.fl_1[None] + w[:, None] * d.fl_2[None] + np.einsum("n,wnq->wq", d.fl_M, np.abs(cZ))
     # partcb's damping rule: the ROM's modal damping differs from the projection of the
     # full model's by the Ritz residuals of its modes (docs/evidence.md)
     lam_lo = np.sqrt(max(d.spectrum.lambda_min, 0.0))
@@ -378,8 +380,39 @@ def _galerkin_bound(d: ResidualData, omega: np.ndarray):
     # lambda_1)), e_m,k): the function 1 / (sqrt(lambda) + sqrt(theta_k)) of the pencil is at
     # most 1 / (sqrt(theta_k) + sqrt(lambda_1)) and at most 1 / sqrt(lambda)
     ck = 2 * d.xi * np.minimum(d.e / (sq + lam_lo), d.e_m)
-    m_p = w[:, None] * np.einsum("n,wnp->wp", ck, np.abs(Yp))
-    m_d = w[:, None] * np.einsum("n,wnq->wq", ck, np.abs(Zd))
+    # coefficient of the mass block: (w^2 - i w (a + 2 xi sqrt(theta))) per ROM mode
+    ways = [(d.a + 2 * d.xi * sq, ck)]
+    if d.g2 is not None:
+        # or: C_xi x_k = 2 xi sqrt(theta_k) M x_k + (xi / sqrt(theta_k)) R_k - rem_k exactly
+        # (sqrt(lambda) to first order about theta_k), K^-1 R_k = -theta_k P_M,k is in the
+        # Gram, so the mass coefficient becomes a + xi sqrt(theta), and the remainder
+        # ||rem_k||_{K^-1} <= (xi / sqrt(theta_k)) min(e_k, g2_k / theta_k)
+        ways.append((d.a + d.xi * sq, d.xi / sq * np.minimum(d.e, d.g2 / th)))
+    best = None
+    for cm, cmis in ways:
+        coef = w[:, None] ** 2 - 1j * w[:, None] * cm[None, :]
+        cY, cZ = coef[:, :, None] * Yp, coef[:, :, None] * Zd
+        Vp = d.L_B[None] + np.einsum("mn,wnp->wmp", d.L_M, cY)
+        Vd = d.L_1[None] + 1j * w[:, None, None] * d.L_2[None]
+        Vd = Vd + np.einsum("mn,wnq->wmq", d.L_M, cZ)
+        way = (
+            np.linalg.norm(Vp, axis=1),  # a_p (n_w, p)
+            d.fl_B[None] + np.einsum("n,wnp->wp", d.fl_M, np.abs(cY)),  # f_p
+            w[:, None] * np.einsum("n,wnp->wp", cmis, np.abs(Yp)),  # m_p
+            np.linalg.norm(Vd, axis=1),  # a_d (n_w, q)
+            d.fl_1[None] + w[:, None] * d.fl_2[None] + np.einsum("n,wnq->wq", d.fl_M, np.abs(cZ)),
+            w[:, None] * np.einsum("n,wnq->wq", cmis, np.abs(Zd)),  # m_d
+        )
+        if best is None:
+            best = way
+            continue
+        # each residual norm is bounded both ways: keep the smaller, column by column
+        for i in (0, 3):
+            take = sum(way[i : i + 3]) < sum(best[i : i + 3])
+            best = tuple(
+                np.where(take, way[j], best[j]) if i <= j < i + 3 else best[j] for j in range(6)
+            )
+    a_p, f_p, m_p, a_d, f_d, m_d = best
     cauchy = 1 / (sq[:, None] + sq[None, :])
     Bm = 2 * d.xi * np.outer(d.e, d.e) * cauchy
     t = w[:, None, None] * np.einsum("wnq,nk,wkp->wqp", np.abs(Zd), Bm, np.abs(Yp))
