@@ -12,6 +12,7 @@ from partcb.compare import method_options
 from partcb.errors import CertificateError
 from partcb.frfbound import (
     _misfit_gram_term,
+    _residual_bounds,
     frf_error_bound,
     rayleigh_coefficients,
     residual_data,
@@ -161,6 +162,37 @@ def test_misfit_gram_term_bounds_the_exact_misfit(seed):
     # the quadratic forms alone (z = y) are within the Loewner factor of the truth
     diag = _misfit_gram_term(d, w, Y, Y, cauchy)[0].diagonal()
     assert np.all(w[0] * np.abs(np.einsum("nk,nm,mk->k", Y[0].conj(), D, Y[0])) <= diag)
+
+
+@pytest.mark.parametrize("noise", [1e-6, 1e-2])
+def test_split_residual_bound_covers_the_dense_residual(noise):
+    # the first-order split of C_xi x_k (mass coefficient a + xi sqrt(theta), remainder per
+    # mode) bounds ||B0 - A(w) X y||_{K^-1} of the dense model, for nearly converged and
+    # for poor Ritz vectors
+    model = random_model(30, seed=7, n_in=2)
+    Kd, Md = model.K.toarray(), model.M.toarray()
+    lam, Phi = dense_modes(Kd, Md)
+    T = np.hstack(
+        [Phi[:, 6:12] + noise * Phi[:, 7:13], np.linalg.solve(Kd, model.B0.toarray())]
+    )
+    rom = project(model, Basis(T, np.unique(model.B0.tocoo().row)), method="random")
+    xi = 0.05
+    d = residual_data(model, rom, xi=xi)
+    sq = np.sqrt(d.theta)
+    X = T @ rom.Phi
+    Cxi = Md @ Phi @ np.diag(2 * xi * np.sqrt(lam)) @ Phi.T @ Md
+    w = np.linspace(0.1, 1.3, 7) * sq[-1]
+    dr = d.theta[None] - w[:, None] ** 2 + 2j * xi * w[:, None] * sq[None]
+    Yp = d.g[None] / dr[:, :, None]
+    Zd = d.c1.T[None] / dr[:, :, None]
+    a_p, f_p, m_p, *_ = _residual_bounds(
+        d, w, Yp, Zd, d.xi * sq, d.xi / sq * np.minimum(d.e, d.g2 / d.theta)
+    )
+    for k, wk in enumerate(w):
+        A = Kd - wk**2 * Md + 1j * wk * Cxi
+        r = model.B0.toarray() - A @ X @ Yp[k]
+        true = np.sqrt(np.real(np.einsum("ij,ij->j", r.conj(), np.linalg.solve(Kd, r))))
+        assert np.all(true <= (a_p + f_p + m_p)[k] * (1 + 1e-9) + 1e-14)
 
 
 def test_balanced_truncation_hankel_bound():

@@ -4,7 +4,7 @@ For a Galerkin ROM (basis ``T``, Ritz vectors ``X = T Phi*``) of the full model
 ``A(w) u = B0 f``, ``A(w) = K - w^2 M + i w C_tot``, ``y = (S1 + i w S2) u``, the error
 of every input-output pair is bounded at any frequency by the primal-dual estimate::
 
-    |G_ij - G_r,ij| <= rho(w) ||r_d,i||_{K^-1} ||r_p,j||_{K^-1} + w |z_i|' B |y_j|
+    |G_ij - G_r,ij| <= rho(w) ||r_d,i||_{K^-1} ||r_p,j||_{K^-1} + w |z_i' D y_j|
 
 (`frf_error_bound`; ``docs/evidence.md`` has the derivation). Here
 
@@ -15,9 +15,11 @@ of every input-output pair is bounded at any frequency by the primal-dual estima
   Sturm count, `partcb.certify`) and, over all ``w``, at most ``1 / (2 xi sqrt(1 - xi^2))``;
 - the last term, and a part of each residual, come from partcb's damping rule: the ROM's
   modal damping ``xi`` acts on the ROM's modes, the full model's on the exact modes; the
-  difference is bounded by the Ritz residuals of the ROM's modes (quadratically).
+  difference is bounded by the Gram matrices of the Ritz residuals of the ROM's modes
+  (quadratically; ``D`` is that difference in the ROM's modes, `_misfit_gram_term`).
 
-The residual norms cost one block solve with ``K`` (``p + q + N_r`` columns), after which
+The residual norms cost one block solve with ``K`` (``p + q + N_r`` columns) and one with
+``M`` (``N_r`` columns, for the misfit), after which
 every frequency costs ``O(N_r (p + q) m)`` small dense work. The full model's damping must
 be diagonal in its modes: modal damping ``xi`` on every mode, Rayleigh ``C = a M + b K``,
 or both; for any other C no certified bound is available (`CertificateError`). Balanced
@@ -390,19 +392,7 @@ def _galerkin_bound(d: ResidualData, omega: np.ndarray):
         ways.append((d.a + d.xi * sq, d.xi / sq * np.minimum(d.e, d.g2 / th)))
     best = None
     for cm, cmis in ways:
-        coef = w[:, None] ** 2 - 1j * w[:, None] * cm[None, :]
-        cY, cZ = coef[:, :, None] * Yp, coef[:, :, None] * Zd
-        Vp = d.L_B[None] + np.einsum("mn,wnp->wmp", d.L_M, cY)
-        Vd = d.L_1[None] + 1j * w[:, None, None] * d.L_2[None]
-        Vd = Vd + np.einsum("mn,wnq->wmq", d.L_M, cZ)
-        way = (
-            np.linalg.norm(Vp, axis=1),  # a_p (n_w, p)
-            d.fl_B[None] + np.einsum("n,wnp->wp", d.fl_M, np.abs(cY)),  # f_p
-            w[:, None] * np.einsum("n,wnp->wp", cmis, np.abs(Yp)),  # m_p
-            np.linalg.norm(Vd, axis=1),  # a_d (n_w, q)
-            d.fl_1[None] + w[:, None] * d.fl_2[None] + np.einsum("n,wnq->wq", d.fl_M, np.abs(cZ)),
-            w[:, None] * np.einsum("n,wnq->wq", cmis, np.abs(Zd)),  # m_d
-        )
+        way = _residual_bounds(d, w, Yp, Zd, cm, cmis)
         if best is None:
             best = way
             continue
@@ -426,6 +416,27 @@ def _galerkin_bound(d: ResidualData, omega: np.ndarray):
     absum = np.einsum("wqn,wnp->wqp", np.abs(c_out), np.abs(Yp))
     floor = (full - main) + ROUNDOFF * th.size * absum
     return main + floor, floor, G_r, rho
+
+
+def _residual_bounds(d: ResidualData, w, Yp, Zd, cm, cmis):
+    """``(a_p, f_p, m_p, a_d, f_d, m_d)``: ``||r_p,j||_{K^-1} <= a_p + f_p + m_p`` (and dual).
+
+    ``cm`` is the coefficient of the mass block's velocity term per ROM mode, ``cmis`` the
+    bound of the misfit vector left out of the Gram form, per ROM mode (`_galerkin_bound`).
+    """
+    coef = w[:, None] ** 2 - 1j * w[:, None] * cm[None, :]
+    cY, cZ = coef[:, :, None] * Yp, coef[:, :, None] * Zd
+    Vp = d.L_B[None] + np.einsum("mn,wnp->wmp", d.L_M, cY)
+    Vd = d.L_1[None] + 1j * w[:, None, None] * d.L_2[None]
+    Vd = Vd + np.einsum("mn,wnq->wmq", d.L_M, cZ)
+    return (
+        np.linalg.norm(Vp, axis=1),
+        d.fl_B[None] + np.einsum("n,wnp->wp", d.fl_M, np.abs(cY)),
+        w[:, None] * np.einsum("n,wnp->wp", cmis, np.abs(Yp)),
+        np.linalg.norm(Vd, axis=1),
+        d.fl_1[None] + w[:, None] * d.fl_2[None] + np.einsum("n,wnq->wq", d.fl_M, np.abs(cZ)),
+        w[:, None] * np.einsum("n,wnq->wq", cmis, np.abs(Zd)),
+    )
 
 
 def _misfit_gram_term(d: ResidualData, w, Yp, Zd, cauchy) -> np.ndarray:
