@@ -172,9 +172,7 @@ def test_split_residual_bound_covers_the_dense_residual(noise):
     model = random_model(30, seed=7, n_in=2)
     Kd, Md = model.K.toarray(), model.M.toarray()
     lam, Phi = dense_modes(Kd, Md)
-    T = np.hstack(
-        [Phi[:, 6:12] + noise * Phi[:, 7:13], np.linalg.solve(Kd, model.B0.toarray())]
-    )
+    T = np.hstack([Phi[:, 6:12] + noise * Phi[:, 7:13], np.linalg.solve(Kd, model.B0.toarray())])
     rom = project(model, Basis(T, np.unique(model.B0.tocoo().row)), method="random")
     xi = 0.05
     d = residual_data(model, rom, xi=xi)
