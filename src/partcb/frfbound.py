@@ -231,7 +231,7 @@ class FRFBound:
 def residual_data(
     model, rom, *, xi: float | None = None, rayleigh=None, solver: str = "auto"
 ) -> ResidualData:
-    """The one block solve behind `frf_error_bound` (and the closed-loop certificate).
+    """The block solves behind `frf_error_bound` (one with K, one with M; and the closed loop).
 
     Parameters
     ----------
