@@ -11,13 +11,12 @@ import partcb
 from partcb.compare import method_options
 from partcb.errors import CertificateError
 from partcb.frfbound import (
-    _misfit_gram_term,
-    _residual_bounds,
     frf_error_bound,
     rayleigh_coefficients,
     residual_data,
     rho_global,
 )
+from partcb.frfmisfit import misfit_gram_term, residual_bounds
 from partcb.linalg import dense_modes
 from partcb.methods import reduce
 from partcb.partition import Partition
@@ -148,7 +147,7 @@ def test_misfit_gram_term_bounds_the_exact_misfit(seed):
     Y = rng.standard_normal((1, 8, 3)) + 1j * rng.standard_normal((1, 8, 3))
     Z = rng.standard_normal((1, 8, 2)) + 1j * rng.standard_normal((1, 8, 2))
     w = np.array([1.7])
-    bound = _misfit_gram_term(d, w, Y, Z, cauchy)[0]
+    bound = misfit_gram_term(d, w, Y, Z, cauchy)[0]
     exact = w[0] * np.abs(Z[0].T @ D @ Y[0])
     assert np.all(exact <= bound * (1 + 1e-10))
     # the first-order split of the misfit: C_xi x_k = 2 xi sqrt(theta_k) M x_k +
@@ -160,7 +159,7 @@ def test_misfit_gram_term_bounds_the_exact_misfit(seed):
     rem_norm = 2 * xi * np.sqrt(np.sum(rem**2 / lam[:, None], axis=0))  # K^-1 norm of M Phi rem
     assert np.all(rem_norm <= xi / sq * d.g2 / d.theta * (1 + 1e-10))
     # the quadratic forms alone (z = y) are within the Loewner factor of the truth
-    diag = _misfit_gram_term(d, w, Y, Y, cauchy)[0].diagonal()
+    diag = misfit_gram_term(d, w, Y, Y, cauchy)[0].diagonal()
     assert np.all(w[0] * np.abs(np.einsum("nk,nm,mk->k", Y[0].conj(), D, Y[0])) <= diag)
 
 
@@ -183,7 +182,7 @@ def test_split_residual_bound_covers_the_dense_residual(noise):
     dr = d.theta[None] - w[:, None] ** 2 + 2j * xi * w[:, None] * sq[None]
     Yp = d.g[None] / dr[:, :, None]
     Zd = d.c1.T[None] / dr[:, :, None]
-    a_p, f_p, m_p, *_ = _residual_bounds(
+    a_p, f_p, m_p, *_ = residual_bounds(
         d, w, Yp, Zd, d.xi * sq, d.xi / sq * np.minimum(d.e, d.g2 / d.theta)
     )
     for k, wk in enumerate(w):
