@@ -118,9 +118,13 @@ def _svqb(W: np.ndarray) -> np.ndarray:
     (Householder QR ran 10x slower on tall blocks here) and drops the directions whose
     singular value falls below ``DROP_RTOL`` of the largest.
     """
+    from threadpoolctl import threadpool_limits
+
     nrm = np.linalg.norm(W, axis=0)
     scale = np.where(nrm > 0, 1.0 / np.where(nrm > 0, nrm, 1.0), 0.0)
-    d, V = np.linalg.eigh((W.T @ W) * np.outer(scale, scale))
+    G = (W.T @ W) * np.outer(scale, scale)
+    with threadpool_limits(limits=1, user_api="blas"):  # small and dense: see _small_eigh
+        d, V = np.linalg.eigh(G)
     keep = d > (DROP_RTOL**2) * max(float(d.max(initial=0.0)), 1e-300) * W.shape[1]
     return scale[:, None] * (V[:, keep] / np.sqrt(d[keep]))
 

@@ -518,6 +518,7 @@ def budgeted_basis(
     n_target: int | None = None,
     sturm: bool = False,
     refine_progress: Callable[[int, float], None] | None = None,
+    start: str = "modes",
 ) -> Basis:
     """The partitioned basis (Eq. 13) with its mode budget chosen by `mode_budget`.
 
@@ -525,7 +526,9 @@ def budgeted_basis(
     is `ModeBudget.to_dict` and ``info["times_s"]["budget"]`` its time. With ``tol``
     the basis is refined (`partcb.refine`) until the reduced modes below the budget's
     cut-off (or the lowest ``n_target``) are certified to ``tol``; ``max_steps``,
-    ``sturm``, ``refine_progress`` as in `partitioned_basis`.
+    ``sturm``, ``refine_progress``, ``start`` as in `partitioned_basis`. With
+    ``start="krylov"`` no fixed-interface mode is computed: ``n_modes`` (a total on one
+    subdomain) is the number of modal columns the refinement starts from.
 
     Returns
     -------
@@ -535,18 +538,24 @@ def budgeted_basis(
 
     retained = retained_dofs(model) if retained is None else np.unique(retained)
     t0 = time.perf_counter()
-    budget = mode_budget(
-        model,
-        partition,
-        retained,
-        n_modes,
-        fmax_hz=fmax_hz,
-        fmax_factor=fmax_factor,
-        max_modes=max_modes,
-        solver=solver,
-        executor=executor,
-        progress=progress,
-    )
+    if start == "krylov":
+        if fmax_hz is not None or n_modes is None:
+            raise ModelError("start='krylov' takes a number of modal columns, not fmax_hz")
+        counts = [int(n_modes)] if np.isscalar(n_modes) else list(n_modes)
+        budget = budget_explicit(model, partition, retained, counts)
+    else:
+        budget = mode_budget(
+            model,
+            partition,
+            retained,
+            n_modes,
+            fmax_hz=fmax_hz,
+            fmax_factor=fmax_factor,
+            max_modes=max_modes,
+            solver=solver,
+            executor=executor,
+            progress=progress,
+        )
     t_budget = time.perf_counter() - t0
     basis = partitioned_basis(
         model,
@@ -563,6 +572,7 @@ def budgeted_basis(
         sturm=sturm,
         cutoff_omega2=None if budget.cutoff_hz is None else (2 * np.pi * budget.cutoff_hz) ** 2,
         progress=refine_progress,
+        start=start,
     )
     info = dict(basis.info, budget=budget.to_dict())
     info["times_s"] = {"budget": t_budget, **basis.info.get("times_s", {})}

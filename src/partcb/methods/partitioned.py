@@ -301,6 +301,7 @@ def partitioned_basis(
     certify: bool = True,
     sturm: bool = False,
     progress: Callable[[int, float], None] | None = None,
+    start: Literal["modes", "krylov"] = "modes",
 ) -> Basis:
     """The basis ``T`` of the paper's theorem, Eq. (13), for any placement of retained DOF.
 
@@ -347,6 +348,15 @@ def partitioned_basis(
         modes; their bounds are then rigorous per index (``info["certificate"]["sturm"]``).
     progress : callable, optional
         ``progress(step, largest_bound)`` after each refinement step.
+    start : {"modes", "krylov"}
+        Where the modal columns start. ``"modes"``: the fixed-interface modes (Eq. 5, the
+        paper). ``"krylov"`` (one subdomain, with ``tol`` and ``n_target``): no eigen-solve
+        at all; the ``n_modes[0]`` modal columns start as one inverse iteration
+        ``K_oo^-1 M_oo G`` of a fixed pseudo-random block ``G``, and the refinement
+        (block Krylov with the same ``K_oo`` factor) finds the target modes from there.
+        On one subdomain the fixed-interface problem *is* the global problem with the
+        retained DOF clamped, so its separate shift-invert eigen-solve would only do
+        with a second factor what the refinement does with the first.
 
     Returns
     -------
@@ -388,7 +398,9 @@ def partitioned_basis(
     times["factor_K_oo"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    if subdomain_modes is None:
+    if start == "krylov":
+        subs = _krylov_start(partition, is_s, n_modes, tol, n_target)
+    elif subdomain_modes is None:
         subs = fixed_interface_modes(
             model, partition, retained, n_modes, solver=solver, shift=shift, executor=executor
         )
@@ -403,6 +415,12 @@ def partitioned_basis(
     c = 0
     for sm in subs:
         if sm.n_q:
+            if start == "krylov":  # one inverse iteration of the start block (M_oo G)
+                R[:, c : c + sm.n_q] = M_oo @ sm.Phi
+                c += sm.n_q + sm.s.size
+                s_cols.extend(range(c - sm.s.size, c))
+                s_dofs.extend(sm.s)
+                continue
             K_i, M_i = model.K[sm.o][:, sm.o], model.M[sm.o][:, sm.o]
             R_i = K_i @ sm.Phi
             rigid = sm.omega2 <= 1e-8 * _diag_ratio_max(K_i, M_i)
@@ -466,7 +484,7 @@ def partitioned_basis(
             alpha = mass_shift(K_oo, M_oo)
             F_a = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
             interior = Interior.build(model.K, model.M, o, s_dofs, F_a, -alpha)
-        if cutoff_omega2 is None:
+        if cutoff_omega2 is None and start != "krylov":
             tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
             cutoff_omega2 = min(tops) if tops else None
         if tol:
@@ -552,6 +570,27 @@ def _certify(
         b["error_bound"] = b["linear_bound"]
     b["sturm"] = res.to_dict()
     return b
+
+
+#: Seed of the Krylov start block (deterministic bases).
+KRYLOV_SEED = 0
+
+
+def _krylov_start(
+    partition: Partition, is_s: np.ndarray, n_modes: Sequence[int], tol, n_target
+) -> list[SubdomainModes]:
+    """The one subdomain's start block ``G`` (in ``Phi``) for ``start="krylov"``."""
+    if partition.n_subdomains != 1:
+        raise ModelError("start='krylov' needs one subdomain (the whole model)")
+    if not tol or not n_target:
+        raise ModelError("start='krylov' needs a tolerance and a number of target modes")
+    d = partition.dofs(0)
+    o, s = d[~is_s[d]], d[is_s[d]]
+    n_q = int(n_modes[0])
+    if not 0 < n_q <= o.size:
+        raise ModelError(f"start='krylov': cannot start {n_q} columns on {o.size} DOF")
+    G = np.random.default_rng(KRYLOV_SEED).standard_normal((o.size, n_q))
+    return [SubdomainModes(0, o, s, np.zeros(0), G)]
 
 
 def _diag_ratio_max(K: sp.spmatrix, M: sp.spmatrix) -> float:
