@@ -7,6 +7,7 @@ matrices), whose `ReducedModel.state_space` is the first-order form of Eq. (18).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -29,6 +30,7 @@ __all__ = [
     "modal_damping",
     "modal_state_space",
     "project",
+    "project_subspace",
 ]
 
 
@@ -410,6 +412,69 @@ def project(
         retained=basis.retained,
         labels=tuple(labels[i] for i in basis.retained),
         n_full=model.n_dof,
+        info=info,
+        error_bound=error_bound,
+    )
+
+
+def project_subspace(
+    model: StructuralModel, rom: ReducedModel, basis: Basis, C: np.ndarray, *, keep_T: bool
+) -> ReducedModel:
+    """The ROM of the basis ``T C`` from the reduced matrices of the ROM of ``T``.
+
+    Every reduced matrix follows by a small congruence (``C' K* C``, ``C' T'B0``, ...), so
+    no N-sized product is formed but ``T C`` itself where ``keep_T``; the certificate of
+    ``basis`` is recomputed for the new Ritz pairs ``(T C) Phi_c``.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    rom : ReducedModel
+        ``project(model, basis)``.
+    basis : Basis
+    C : ndarray, shape (N_r, n)
+        Coefficients of the new columns in the old ones.
+    keep_T : bool
+
+    Returns
+    -------
+    ReducedModel
+    """
+    t0 = time.perf_counter()
+
+    def cong(A):
+        return None if A is None else 0.5 * (C.T @ A @ C + (C.T @ A @ C).T)
+
+    K_red, M_red = cong(rom.K_red), cong(rom.M_red)
+    w, Phi = sla.eigh(K_red, M_red)
+    check_semidefinite(w, pencil_scale(model.K, model.M), "the reduced stiffness T'KT")
+    Phi = fix_signs(Phi)
+    info = dict(rom.info)
+    times = dict(info.get("times_s", {}))
+    error_bound = None
+    info.pop("certificate", None)
+    if basis.certifier is not None:
+        b = basis.certifier(w, basis.T, C @ Phi)
+        error_bound = b["error_bound"]
+        info["certificate"] = {
+            "error_bound": b["error_bound"].tolist(),
+            "linear_bound": b["linear_bound"].tolist(),
+            "lower": b["lower"].tolist(),
+            **({"sturm": b["sturm"]} if "sturm" in b else {}),
+        }
+    times["keep"] = time.perf_counter() - t0
+    info["times_s"] = times
+    return dataclasses.replace(
+        rom,
+        omega2=w,
+        Phi=Phi,
+        K_red=K_red,
+        M_red=M_red,
+        B_red=None if rom.B_red is None else C.T @ rom.B_red,
+        S1_red=None if rom.S1_red is None else rom.S1_red @ C,
+        S2_red=None if rom.S2_red is None else rom.S2_red @ C,
+        C_red=cong(rom.C_red),
+        T=basis.T @ C if keep_T else None,
         info=info,
         error_bound=error_bound,
     )

@@ -116,13 +116,14 @@ def _reduce(p: argparse.ArgumentParser):
     part.add_argument(
         "--subdomains",
         type=int,
-        default=DEFAULT_SUBDOMAINS,
+        default=None,
         metavar="N",
-        help=f"METIS subdomains (default {DEFAULT_SUBDOMAINS})",
+        help=f"METIS subdomains (default: chosen, see --target-modes; {DEFAULT_SUBDOMAINS} "
+        "with --modes)",
     )
     part.add_argument("--partition", metavar="FILE", help="partition file (node/DOF -> subdomain)")
     g.add_argument("--seed", type=int, default=0, help="METIS seed (default 0)")
-    budget = g.add_mutually_exclusive_group(required=True)
+    budget = g.add_mutually_exclusive_group()
     budget.add_argument(
         "--modes",
         metavar="N|N1,N2,..",
@@ -180,14 +181,23 @@ def _reduce(p: argparse.ArgumentParser):
     )  # fmt: skip
     r.add_argument(
         "--target-modes", type=int, metavar="N",
-        help="apply --tol to the lowest N modes instead (at most the number of modal columns)",
+        help="apply --tol to the lowest N modes; alone (no --modes, --subdomains, --jobs) it "
+        "is the fast default path: partcb chooses the partition, the budget and the workers "
+        "and prints why",
+    )  # fmt: skip
+    r.add_argument(
+        "--keep", choices=("all", "certified"), default="all",
+        help="all: every basis column (default); certified: only the certified modes plus "
+        "the retained DOF's static part",
     )  # fmt: skip
     r.add_argument(
         "--sturm", action="store_true",
         help="prove by a Sturm count (LDL' inertia of K - sigma M) that no exact mode below "
         "the certified ones is missing from the ROM",
     )  # fmt: skip
-    g.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel workers")
+    g.add_argument(
+        "--jobs", type=int, default=None, metavar="N", help="parallel workers (default: chosen)"
+    )
     g.add_argument("--dask", metavar="ADDR", help="Dask scheduler address")
     o = p.add_argument_group("output")
     o.add_argument("--out", required=True, metavar="FILE", help="ROM file, .npz or .mat")
@@ -237,10 +247,14 @@ def _reduce(p: argparse.ArgumentParser):
             raise ModelError("--max-modes goes with --fmax-hz")
         if args.fmax_factor is not None and args.fmax_hz is None:
             raise ModelError("--fmax-factor goes with --fmax-hz")
-        if args.jobs < 1:
+        if args.jobs is not None and args.jobs < 1:
             raise ModelError(f"--jobs must be at least 1, got {args.jobs}")
         if args.out_of_core is not None and not args.out_of_core > 0:
             raise ModelError(f"--out-of-core takes a positive MB budget, got {args.out_of_core}")
+        if args.modes is None and args.fmax_hz is None and args.target_modes is None:
+            raise ModelError("say how many modes: --target-modes N, --fmax-hz F or --modes N")
+        if args.keep == "certified" and not args.tol:
+            raise ModelError("--keep certified needs --tol > 0 (a refined, certified build)")
         stages = Stages(args, ["load", "partition", "reduce", "save"])
         try:
             model, rom, times, sturm = _reduce_run(args, stages)
@@ -259,6 +273,7 @@ def _reduce(p: argparse.ArgumentParser):
         from ..linalg import DISTRIBUTED_NAMES, available_solvers, out_of_core
         from ..methods import reduce
         from ..methods.budget import format_budget
+        from ..methods.plan import choose_defaults
         from ..model import retained_dofs
         from ..mpi import launcher_size
         from ..partition import format_partition_report, partition_report
@@ -288,6 +303,21 @@ def _reduce(p: argparse.ArgumentParser):
             + (" ...)" if retained.size > 12 else ")"),
         )
 
+        plan = choose_defaults(
+            model,
+            retained,
+            n_target=args.target_modes,
+            fmax_hz=args.fmax_hz,
+            n_modes=None if args.modes is None else parse_modes(args.modes),
+            n_subdomains=args.subdomains,
+            partition_file=bool(args.partition),
+            jobs=args.jobs,
+            tol=args.tol,
+            solver=args.solver,
+        )
+        if plan.reasons:
+            say(args, plan.summary())
+        args.subdomains, args.jobs = plan.n_subdomains or 1, plan.jobs
         t0 = time.perf_counter()
         partition = cli_partition(args, model)
         times["partition"] = time.perf_counter() - t0
@@ -295,14 +325,9 @@ def _reduce(p: argparse.ArgumentParser):
         prep = partition_report(partition, model)
         say(args, format_partition_report(prep))
 
-        if args.fmax_hz is not None:
-            budget_kw = {
-                "fmax_hz": args.fmax_hz,
-                "fmax_factor": args.fmax_factor,
-                "max_modes": args.max_modes,
-            }
-        else:
-            budget_kw = {"n_modes": parse_modes(args.modes)}
+        budget_kw = plan.reduce_options()
+        if "fmax_hz" in budget_kw:
+            budget_kw.update(fmax_factor=args.fmax_factor, max_modes=args.max_modes)
         solver = available_solvers()[0] if args.solver == "auto" else args.solver
         ranks = f" on {launcher_size()} MPI rank(s)" if solver in DISTRIBUTED_NAMES else ""
         say(
@@ -322,8 +347,8 @@ def _reduce(p: argparse.ArgumentParser):
                 progress=progress(args),
                 tol=args.tol,
                 max_steps=args.max_steps,
-                n_target=args.target_modes,
                 sturm=args.sturm,
+                keep=args.keep,
                 # a line per step where a person watches (as the progress bars); the
                 # report says how many steps it took in any case
                 refine_progress=_step_line if not args.quiet and sys.stderr.isatty() else None,
@@ -393,10 +418,14 @@ def _reduce(p: argparse.ArgumentParser):
                 f"{-info['shift']:.3g}), {info['n_rigid_null']} rigid-body vectors added to T",
             )
         n_rig = int(np.sum(is_rigid(rom.omega2)))
+        n_modal = info["budget"]["total"] - info.get("n_dropped_rigid", 0)
+        if "keep" in info:
+            n_modal = info["keep"]["n_certified"]
         say(
             args,
-            f"ROM: N_r = {rom.n_r} ({info['budget']['total'] - info.get('n_dropped_rigid', 0)} "
-            f"modes + {rom.retained.size} retained"
+            f"ROM: N_r = {rom.n_r} ({n_modal} modes"
+            + (" certified" if "keep" in info else "")
+            + f" + {rom.retained.size} retained"
             + (f" + {info['n_rigid_null']} rigid" if info.get("n_rigid_null") else "")
             + f"), {n_rig} rigid-body modes",
         )

@@ -22,7 +22,7 @@ from ..linalg import SOLVER_NAMES
 from ..model import StructuralModel, parse_dofs
 from ..partition import Partition, metis_partition
 from ..refine import DEFAULT_MAX_STEPS
-from ..rom import ROM, project
+from ..rom import ROM, ReducedModel, project, project_subspace
 from ..validate import choice, mode_counts, reduce_options
 from .balanced import balanced_model
 from .budget import DEFAULT_FMAX_FACTOR, budgeted_basis
@@ -39,6 +39,7 @@ __all__ = [
     "DEFAULT_MAX_STEPS",
     "DEFAULT_FMAX_FACTOR",
     "get_method",
+    "keep_certified",
     "reduce",
 ]
 
@@ -136,6 +137,7 @@ def reduce(
     free_free: Literal["auto", "error"] = "auto",
     executor: Executor | None = None,
     keep_T: bool = True,
+    keep: Literal["all", "certified"] = "all",
     **options,
 ) -> ROM:
     """Reduce a structural control model. One entry point for every method.
@@ -169,13 +171,17 @@ def reduce(
         Parallel runner of per-subdomain work.
     keep_T : bool
         Keep ``T`` in the result.
+    keep : {"all", "certified"}
+        ``"all"``: every column of the basis. ``"certified"`` (a refined partitioned
+        build): only the lowest modes certified to the tolerance, plus the static part of
+        the retained DOF (`keep_certified`): N_r = n_certified + n_retained (+ rigid).
     **options
         Method-specific options (partitioned: ``fmax_hz``, ``fmax_factor``,
         ``max_modes``, ``progress``; and the refinement, `partcb.refine`: ``tol``
         (default `DEFAULT_TOL`, 1e-6, as the CLI; 0 or None: the paper's basis, not
         refined), ``max_steps`` (default `DEFAULT_MAX_STEPS`), ``n_target``, ``sturm``,
-        ``refine_progress``). Checked by `partcb.validate.reduce_options`, the CLI's
-        rule too: ``tol`` in [0, 1), ``max_steps >= 0``, ``n_target >= 1``, ...
+        ``refine_progress``, ``start``). Checked by `partcb.validate.reduce_options`, the
+        CLI's rule too: ``tol`` in [0, 1), ``max_steps >= 0``, ``n_target >= 1``, ...
 
     Returns
     -------
@@ -201,6 +207,9 @@ def reduce(
     subdomains = options.pop("subdomains")
     if m.needs_partition and partition is None:
         partition = metis_partition(model, subdomains)  # as the CLI's --subdomains
+    choice(keep, "keep", ("all", "certified"))
+    if keep == "certified" and not (m.needs_partition and options.get("tol")):
+        raise ModelError("keep='certified' needs a refined partitioned build (a tolerance > 0)")
     if m.free_free:
         options["free_free"] = free_free
     built = m.build(
@@ -214,4 +223,57 @@ def reduce(
     )
     if m.first_order:
         return built
-    return project(model, built, method=m.name, keep_T=keep_T)
+    rom = project(model, built, method=m.name, keep_T=keep_T)
+    if keep == "certified":
+        rom = keep_certified(model, rom, built, keep_T=keep_T)
+    return rom
+
+
+def keep_certified(
+    model: StructuralModel, rom: ReducedModel, basis, *, keep_T: bool = True
+) -> ReducedModel:
+    """The compact ROM: the lowest certified modes and the retained DOF's static part.
+
+    The lowest ``n_c`` reduced modes whose certified bound is within the refinement's
+    tolerance are kept as modal columns, less their part along the constraint columns
+    ``Psi = T[:, s]`` (so they vanish on the retained DOF), beside ``Psi`` itself:
+    ``T_c = [X_c - Psi X_c[s], Psi]``. The retained DOF stay physical (``T_c[s, s] = I``)
+    and the static response at them stays exact. ``span(T_c)`` holds the kept Ritz
+    vectors, so the new eigenvalues lie between the exact ones and the old (Cauchy
+    interlacing); the certificate is computed again for every kept mode all the same.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    rom : ReducedModel
+        The refined ROM `partcb.rom.project` made of ``basis``.
+    basis : Basis
+        Its basis (``T``, certifier, ``info["refine"]["tol"]``).
+    keep_T : bool
+        Keep ``T_c`` in the result.
+
+    Returns
+    -------
+    ReducedModel
+        ``info["keep"]`` records ``n_certified`` and the N_r before.
+    """
+    tol = (basis.info.get("refine") or {}).get("tol")
+    if not tol or rom.error_bound is None or basis.certifier is None:
+        raise ModelError("keep='certified' needs a refined, certified build (a tolerance > 0)")
+    T = basis.T
+    s = np.asarray(basis.retained)
+    Ts = T[s]  # zero on the modal and null-space columns, the identity on the constraint ones
+    s_cols = np.argmax(np.abs(Ts), axis=1) if s.size else np.zeros(0, dtype=int)
+    if s.size and not np.array_equal(Ts[:, s_cols], np.eye(s.size)):
+        raise ModelError("keep='certified': the basis does not keep the retained DOF physical")
+    bad = np.flatnonzero(np.asarray(rom.error_bound) > tol)
+    n_c = int(bad[0]) if bad.size else rom.n_r
+    n_c = min(n_c, rom.n_r - s.size)
+    C_q = rom.Phi[:, :n_c].copy()
+    C_q[s_cols] = 0.0  # less their Psi part: zero on the retained DOF
+    E = np.zeros((T.shape[1], s.size))
+    E[s_cols, np.arange(s.size)] = 1.0
+    out = project_subspace(model, rom, basis, np.hstack([C_q, E]), keep_T=keep_T)
+    out.info["keep"] = {"rule": "certified", "tol": float(tol), "n_certified": n_c,
+                        "n_r_before": rom.n_r}  # fmt: skip
+    return out

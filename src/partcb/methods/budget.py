@@ -63,7 +63,8 @@ class ModeBudget:
     n_modes : tuple of int
         ``n_iq`` per subdomain.
     rule : str
-        ``"explicit"``, ``"total"`` or ``"band"``.
+        ``"explicit"``, ``"total"``, ``"band"``, or ``"krylov"`` (no fixed-interface
+        modes: the count of modal columns a ``start="krylov"`` refinement starts from).
     cutoff_hz : float or None
         The frequency the subdomains were cut at: ``factor * fmax_hz`` for the band
         rule (or lower, where the cap bit), the highest kept fixed-interface frequency
@@ -417,6 +418,11 @@ def format_budget(budget: ModeBudget | dict) -> str:
     counts = ", ".join(map(str, b["n_modes"]))
     if b["rule"] == "explicit":
         head = f"mode budget (explicit): n_iq = {counts} (total {b['total']})"
+    elif b["rule"] == "krylov":
+        head = (
+            f"mode budget: {b['total']} modal columns started from a fixed random block "
+            "(no fixed-interface eigen-solve), refined with the K_oo factor"
+        )
     elif b["rule"] == "total":
         head = (
             f"mode budget (total {b['requested']}, lowest fixed-interface modes over all "
@@ -542,7 +548,9 @@ def budgeted_basis(
         if fmax_hz is not None or n_modes is None:
             raise ModelError("start='krylov' takes a number of modal columns, not fmax_hz")
         counts = [int(n_modes)] if np.isscalar(n_modes) else list(n_modes)
-        budget = budget_explicit(model, partition, retained, counts)
+        budget = dataclasses.replace(
+            budget_explicit(model, partition, retained, counts), rule="krylov"
+        )
     else:
         budget = mode_budget(
             model,

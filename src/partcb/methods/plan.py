@@ -1,0 +1,216 @@
+"""The default path: partition, mode budget and workers chosen from the model and the machine.
+
+`choose_defaults` is the one place that decides what ``partcb reduce`` does when the user
+gives only what they want (``--target-modes N`` or ``--fmax-hz F``) and not how to get it
+(``--subdomains``, ``--modes``, ``--jobs``). It returns a `Plan` that says what it chose
+and why; whatever the user did give is kept as given.
+
+The fast path it picks when nothing else is said: one subdomain (the whole model less
+the retained DOF), no fixed-interface eigen-solve, and the certified refinement
+(`partcb.refine`) started from a fixed pseudo-random block of ``n_target + guard``
+columns (``start="krylov"`` of `partcb.methods.partitioned.partitioned_basis`). Every
+solve then goes through the one factorization of ``K_oo``, which is the same work as the
+one factorization of K a shift-invert Lanczos run needs, and the solves come in blocks
+of many right-hand sides.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import ModelError
+from ..model import StructuralModel
+
+__all__ = ["Plan", "choose_defaults", "guard_columns", "count_below"]
+
+
+def guard_columns(n_target: int) -> int:
+    """Modal columns above the targets in the Krylov start block.
+
+    The highest target's quadratic bound takes its gap from the next Ritz value, so
+    the modes just above the targets must converge too; a wider block also makes each
+    step's block solve cheaper per column. Half the targets, at least 16.
+    """
+    return max(16, int(n_target) // 2)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What `choose_defaults` chose, and why.
+
+    Attributes
+    ----------
+    n_subdomains : int or None
+        METIS subdomains (None: the user's partition file decides).
+    n_modes : int, sequence of int or None
+        The mode budget passed to `partcb.reduce` (``n_modes=``): with ``start="krylov"``
+        the number of modal columns the refinement starts from.
+    fmax_hz : float or None
+        The band rule's ``f_max`` (only when the user chose the fixed-interface band).
+    n_target : int or None
+        Modes the tolerance applies to.
+    start : {"modes", "krylov"}
+        Where the modal columns start (`partcb.methods.partitioned.partitioned_basis`).
+    jobs : int
+        Worker processes for per-subdomain work.
+    reasons : tuple of str
+        One line per choice, for the report.
+    """
+
+    n_subdomains: int | None
+    n_modes: int | list[int] | None
+    fmax_hz: float | None
+    n_target: int | None
+    start: str
+    jobs: int
+    reasons: tuple[str, ...] = ()
+
+    def reduce_options(self) -> dict:
+        """The keyword arguments of `partcb.reduce` this plan fixes."""
+        out = {"n_target": self.n_target, "start": self.start}
+        if self.fmax_hz is not None:
+            out["fmax_hz"] = self.fmax_hz
+        else:
+            out["n_modes"] = self.n_modes
+        return out
+
+    def summary(self) -> str:
+        """The report's lines: what was chosen and why."""
+        return "\n".join(f"default: {r}" for r in self.reasons)
+
+
+def count_below(model: StructuralModel, fmax_hz: float, solver: str = "auto") -> int:
+    """Exact modes of ``(K, M)`` below ``fmax_hz`` (Sturm count: LDL' inertia of ``K - sigma M``).
+
+    Parameters
+    ----------
+    model : StructuralModel
+    fmax_hz : float
+        Frequency [Hz].
+    solver : str
+        Back end of the indefinite factorization (`partcb.linalg.inertia`).
+
+    Returns
+    -------
+    int
+    """
+    import scipy.sparse as sp
+
+    from ..linalg import inertia
+
+    sigma = (2 * np.pi * float(fmax_hz)) ** 2
+    A = sp.csr_matrix(model.K - sigma * model.M)
+    _, n_neg, n_zero, _ = inertia(A, solver=solver, name=f"K - (2 pi {fmax_hz:g})^2 M")
+    return int(n_neg + n_zero)
+
+
+def choose_defaults(
+    model: StructuralModel,
+    retained: np.ndarray,
+    *,
+    n_target: int | None = None,
+    fmax_hz: float | None = None,
+    n_modes: int | list[int] | None = None,
+    n_subdomains: int | None = None,
+    partition_file: bool = False,
+    jobs: int | None = None,
+    tol: float | None = 1e-6,
+    solver: str = "auto",
+    cores: int | None = None,
+) -> Plan:
+    """Choose what the user left open: partition, mode budget, workers, start.
+
+    Parameters
+    ----------
+    model : StructuralModel
+    retained : ndarray of int
+        Retained DOF.
+    n_target : int, optional
+        Modes to certify (``--target-modes``).
+    fmax_hz : float, optional
+        Every mode below this frequency is wanted (``--fmax-hz``). With explicit
+        subdomains or modes it is the fixed-interface band rule of
+        `partcb.methods.budget.budget_band`, as before; on the default path the number
+        of exact modes below it is counted (`count_below`) and they become the targets.
+    n_modes : int or list of int, optional
+        An explicit budget (``--modes``): the paper's fixed-interface modes.
+    n_subdomains : int, optional
+        Explicit METIS subdomains (``--subdomains``).
+    partition_file : bool
+        The user gave a partition file.
+    jobs : int, optional
+        Explicit worker processes (``--jobs``).
+    tol : float or None
+        The refinement tolerance (None or 0: the paper's basis, not refined).
+    solver : str
+        Back end (for the Sturm count of ``fmax_hz``).
+    cores : int, optional
+        Cores of the machine (default ``os.cpu_count()``).
+
+    Returns
+    -------
+    Plan
+
+    Raises
+    ------
+    ModelError
+        If nothing says how many modes are wanted.
+    """
+    cores = cores or os.cpu_count() or 1
+    reasons: list[str] = []
+    explicit = n_modes is not None or partition_file or (n_subdomains or 1) > 1
+    if n_modes is None and fmax_hz is None and n_target is None:
+        raise ModelError("say how many modes: --target-modes N, --fmax-hz F or --modes N")
+    if explicit or not tol:
+        # the user chose the paper's construction (or the paper's basis, tol 0): keep it
+        from . import DEFAULT_SUBDOMAINS  # the library's one default (not at import: a cycle)
+
+        n_sub = None if partition_file else (n_subdomains or DEFAULT_SUBDOMAINS)
+        if n_modes is None and fmax_hz is None:
+            n_modes = int(n_target) + guard_columns(int(n_target))
+            reasons.append(
+                f"modes: {n_modes} fixed-interface modes in all ({n_target} targets + "
+                f"{n_modes - n_target} above them)"
+            )
+        n_jobs = jobs or 1
+        if jobs is None and n_sub and n_sub > 1 and cores > 1:
+            n_jobs = min(cores, n_sub)
+            reasons.append(
+                f"jobs: {n_jobs} worker processes for the {n_sub} subdomain eigen-solves "
+                f"({cores} cores)"
+            )
+        return Plan(n_sub, n_modes, fmax_hz, n_target, "modes", n_jobs, tuple(reasons))
+    if fmax_hz is not None:
+        n_below = count_below(model, fmax_hz, solver)
+        if n_below == 0:
+            raise ModelError(f"--fmax-hz {fmax_hz:g}: the model has no mode below {fmax_hz:g} Hz")
+        reasons.append(
+            f"targets: the {n_below} exact modes below {fmax_hz:g} Hz (Sturm count of "
+            "K - (2 pi f)^2 M)"
+        )
+        n_target = n_below if n_target is None else n_target
+    n_target = int(n_target)
+    n_massive = int(np.count_nonzero(model.M.diagonal() > 0)) - len(retained)
+    n_q = min(n_target + guard_columns(n_target), max(n_massive, 1))
+    if n_target > n_q:
+        raise ModelError(f"cannot certify {n_target} modes: the model has {n_q} DOF with mass")
+    reasons.append(
+        "partition: 1 subdomain (the whole model less the retained DOF): one factorization "
+        "of K_oo serves every solve, and on one subdomain the fixed-interface modes would "
+        "be the global problem solved twice"
+    )
+    reasons.append(
+        f"modes: {n_q} modal columns ({n_target} targets + {n_q - n_target} guard) started "
+        "from a fixed random block and refined by block Krylov steps with the K_oo factor "
+        "(no eigen-solve)"
+    )
+    n_jobs = jobs or 1
+    if jobs is None:
+        reasons.append(
+            f"jobs: 1 process (no per-subdomain work to spread; the factorization and the "
+            f"block solves use the {cores} cores through the solver's threads)"
+        )
+    return Plan(1, n_q, None, n_target, "krylov", n_jobs, tuple(reasons))
