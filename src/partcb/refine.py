@@ -25,7 +25,13 @@ import scipy.sparse as sp
 
 from .certify import Interior, ritz_bounds
 
-__all__ = ["RefineResult", "refine_basis", "target_count", "DEFAULT_MAX_STEPS"]
+__all__ = [
+    "RefineResult",
+    "refine_basis",
+    "target_count",
+    "dense_one_thread",
+    "DEFAULT_MAX_STEPS",
+]
 
 #: Most Krylov steps when a tolerance is asked for.
 DEFAULT_MAX_STEPS = 8
@@ -149,6 +155,19 @@ def _orthonormalise(W: np.ndarray, S: np.ndarray) -> np.ndarray:
         if np.abs(S.T @ W).max(initial=0.0) < 1e-12:
             break
     return W
+
+
+def dense_one_thread():
+    """A context with OpenBLAS (numpy's dense products) on one thread, MKL left alone.
+
+    The refinement's and certificate's dense products are tall and thin (N x a few
+    hundred); a second OpenBLAS thread gains little on an idle machine, and on a loaded
+    one its spinning made a 1e4-DOF refined build 3.5x slower (8.1 s against 2.3 s with
+    one thread, same run). MKL, which runs the PARDISO solves, keeps its threads.
+    """
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits={"openblas": 1})
 
 
 def refine_basis(

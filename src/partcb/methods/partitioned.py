@@ -54,7 +54,7 @@ from ..linalg import (
 )
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
-from ..refine import DEFAULT_MAX_STEPS, refine_basis, target_count
+from ..refine import DEFAULT_MAX_STEPS, dense_one_thread, refine_basis, target_count
 from ..rom import Basis
 
 __all__ = [
@@ -488,20 +488,21 @@ def partitioned_basis(
             tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
             cutoff_omega2 = min(tops) if tops else None
         if tol:
-            refined = refine_basis(
-                T,
-                np.flatnonzero(is_q),
-                np.flatnonzero(~is_q),
-                interior,
-                lambda R: _solve_K_oo(F, K_oo, M_oo, Z, shift, R),
-                tol=tol,
-                n_target=n_target,
-                cutoff=cutoff_omega2,
-                max_steps=max_steps,
-                progress=progress,
-                blocks=(K_oo, M_oo),
-                overwrite_T=True,  # the unrefined T is not used again
-            )
+            with dense_one_thread():
+                refined = refine_basis(
+                    T,
+                    np.flatnonzero(is_q),
+                    np.flatnonzero(~is_q),
+                    interior,
+                    lambda R: _solve_K_oo(F, K_oo, M_oo, Z, shift, R),
+                    tol=tol,
+                    n_target=n_target,
+                    cutoff=cutoff_omega2,
+                    max_steps=max_steps,
+                    progress=progress,
+                    blocks=(K_oo, M_oo),
+                    overwrite_T=True,  # the unrefined T is not used again
+                )
             T = refined.T
             times["refine"] = time.perf_counter() - t0
         if certify or sturm:
@@ -554,8 +555,9 @@ def _certify(
     are recomputed with the proven gap (from the same residuals); if it fails (a mode is
     missing) every bound falls back to the nearest-eigenvalue one.
     """
-    r = ritz_residuals(omega2, T, interior, Phi=Phi)
-    b = ritz_bounds(omega2, T, interior, residuals=r)
+    with dense_one_thread():
+        r = ritz_residuals(omega2, T, interior, Phi=Phi)
+        b = ritz_bounds(omega2, T, interior, residuals=r)
     if not sturm:
         return b
     # the modes the tolerance is about: the refinement's targets, or the same rule
