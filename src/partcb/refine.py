@@ -165,9 +165,9 @@ def dense_one_thread():
     one its spinning made a 1e4-DOF refined build 3.5x slower (8.1 s against 2.3 s with
     one thread, same run). MKL, which runs the PARDISO solves, keeps its threads.
     """
-    from threadpoolctl import threadpool_limits
+    from threadpoolctl import ThreadpoolController
 
-    return threadpool_limits(limits={"openblas": 1})
+    return ThreadpoolController().select(internal_api="openblas").limit(limits=1)
 
 
 def refine_basis(
