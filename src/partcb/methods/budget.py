@@ -420,8 +420,8 @@ def format_budget(budget: ModeBudget | dict) -> str:
         head = f"mode budget (explicit): n_iq = {counts} (total {b['total']})"
     elif b["rule"] == "krylov":
         head = (
-            f"mode budget: {b['total']} modal columns started from a fixed random block "
-            "(no fixed-interface eigen-solve), refined with the K_oo factor"
+            f"mode budget: {b['total']} modal columns of the full pencil, no "
+            "fixed-interface eigen-solve (every solve through the K_oo factor)"
         )
     elif b["rule"] == "total":
         head = (
@@ -533,8 +533,8 @@ def budgeted_basis(
     the basis is refined (`partcb.refine`) until the reduced modes below the budget's
     cut-off (or the lowest ``n_target``) are certified to ``tol``; ``max_steps``,
     ``sturm``, ``refine_progress``, ``start`` as in `partitioned_basis`. With
-    ``start="krylov"`` no fixed-interface mode is computed: ``n_modes`` (a total on one
-    subdomain) is the number of modal columns the refinement starts from.
+    ``start="krylov"`` or ``"lanczos"`` no fixed-interface mode is computed: ``n_modes``
+    (a total on one subdomain) is the number of modal columns.
 
     Returns
     -------
@@ -544,9 +544,9 @@ def budgeted_basis(
 
     retained = retained_dofs(model) if retained is None else np.unique(retained)
     t0 = time.perf_counter()
-    if start == "krylov":
+    if start != "modes":
         if fmax_hz is not None or n_modes is None:
-            raise ModelError("start='krylov' takes a number of modal columns, not fmax_hz")
+            raise ModelError(f"start={start!r} takes a number of modal columns, not fmax_hz")
         counts = [int(n_modes)] if np.isscalar(n_modes) else list(n_modes)
         budget = dataclasses.replace(
             budget_explicit(model, partition, retained, counts), rule="krylov"

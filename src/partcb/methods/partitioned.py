@@ -301,7 +301,7 @@ def partitioned_basis(
     certify: bool = True,
     sturm: bool = False,
     progress: Callable[[int, float], None] | None = None,
-    start: Literal["modes", "krylov"] = "modes",
+    start: Literal["modes", "krylov", "lanczos"] = "modes",
 ) -> Basis:
     """The basis ``T`` of the paper's theorem, Eq. (13), for any placement of retained DOF.
 
@@ -348,15 +348,20 @@ def partitioned_basis(
         modes; their bounds are then rigorous per index (``info["certificate"]["sturm"]``).
     progress : callable, optional
         ``progress(step, largest_bound)`` after each refinement step.
-    start : {"modes", "krylov"}
+    start : {"modes", "krylov", "lanczos"}
         Where the modal columns start. ``"modes"``: the fixed-interface modes (Eq. 5, the
-        paper). ``"krylov"`` (one subdomain, with ``tol`` and ``n_target``): no eigen-solve
-        at all; the ``n_modes[0]`` modal columns start as one inverse iteration
-        ``K_oo^-1 M_oo G`` of a fixed pseudo-random block ``G``, and the refinement
-        (block Krylov with the same ``K_oo`` factor) finds the target modes from there.
-        On one subdomain the fixed-interface problem *is* the global problem with the
-        retained DOF clamped, so its separate shift-invert eigen-solve would only do
-        with a second factor what the refinement does with the first.
+        paper). The other two need one subdomain, ``tol`` and ``n_target``, and solve no
+        fixed-interface problem (on one subdomain it *is* the global problem with the
+        retained DOF clamped, solved with a second factor): ``"krylov"``: the
+        ``n_modes[0]`` modal columns start as one inverse iteration ``K_oo^-1 M_oo G`` of
+        a fixed pseudo-random block ``G``, and the refinement (block Krylov with the
+        ``K_oo`` factor) finds the target modes from there; ``"lanczos"``: the lowest
+        ``n_modes[0]`` modes of the full pencil ``(K, M)`` by shift-invert Lanczos
+        (ARPACK) with ``K^-1`` applied through the same ``K_oo`` factor
+        (`partcb.certify.Interior`), less their part along the constraint columns. The
+        refinement then only certifies them (zero steps unless a bound misses ``tol``).
+        A free-free model (singular ``K_oo``) falls back from ``"lanczos"`` to
+        ``"krylov"``.
 
     Returns
     -------
@@ -398,8 +403,10 @@ def partitioned_basis(
     times["factor_K_oo"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    if start == "krylov":
-        subs = _krylov_start(partition, is_s, n_modes, tol, n_target)
+    if start in ("krylov", "lanczos"):
+        if start == "lanczos" and (Z.shape[1] or shift != 0.0):
+            start = "krylov"  # the projections of a free-free build are the Krylov path's
+        subs = _krylov_start(partition, is_s, n_modes, tol, n_target, start)
     elif subdomain_modes is None:
         subs = fixed_interface_modes(
             model, partition, retained, n_modes, solver=solver, shift=shift, executor=executor
@@ -415,8 +422,9 @@ def partitioned_basis(
     c = 0
     for sm in subs:
         if sm.n_q:
-            if start == "krylov":  # one inverse iteration of the start block (M_oo G)
-                R[:, c : c + sm.n_q] = M_oo @ sm.Phi
+            if start in ("krylov", "lanczos"):  # one inverse iteration of M_oo G
+                if start == "krylov":
+                    R[:, c : c + sm.n_q] = M_oo @ sm.Phi
                 c += sm.n_q + sm.s.size
                 s_cols.extend(range(c - sm.s.size, c))
                 s_dofs.extend(sm.s)
@@ -448,9 +456,12 @@ def partitioned_basis(
     # Solve in column blocks written straight into T: T is the only N x N_r array besides
     # R, and a block of SOLVE_BLOCK right-hand sides is as fast per vector as all of them.
     T = np.zeros((model.n_dof, n_r + Z.shape[1]))
-    for j in range(0, n_r, SOLVE_BLOCK):
-        jj = min(j + SOLVE_BLOCK, n_r)  # T has the null-space columns after n_r
-        T[o, j:jj] = _solve_K_oo(F, K_oo, M_oo, Z, shift, R[:, j:jj])
+    # the Lanczos start fills its modal columns below: solve the constraint columns only
+    todo = s_cols if start == "lanczos" else np.arange(n_r)
+    for j in range(0, todo.size, SOLVE_BLOCK):
+        # T has the null-space columns after n_r
+        J = todo[j : j + SOLVE_BLOCK]
+        T[o, J[0] : J[-1] + 1] = _solve_K_oo(F, K_oo, M_oo, Z, shift, R[:, J[0] : J[-1] + 1])
     times["solve_T"] = time.perf_counter() - t0
     del R
     T[s_dofs, s_cols] = 1.0
@@ -484,7 +495,12 @@ def partitioned_basis(
             alpha = mass_shift(K_oo, M_oo)
             F_a = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
             interior = Interior.build(model.K, model.M, o, s_dofs, F_a, -alpha)
-        if cutoff_omega2 is None and start != "krylov":
+        if start == "lanczos":
+            t1 = time.perf_counter()
+            q = np.flatnonzero(is_q)
+            T[np.ix_(o, q)] = _lanczos_columns(model, interior, q.size, psi_cols, T)
+            times["lanczos"] = time.perf_counter() - t1
+        if cutoff_omega2 is None and start == "modes":
             tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
             cutoff_omega2 = min(tops) if tops else None
         if tol:
@@ -579,20 +595,48 @@ KRYLOV_SEED = 0
 
 
 def _krylov_start(
-    partition: Partition, is_s: np.ndarray, n_modes: Sequence[int], tol, n_target
+    partition: Partition, is_s: np.ndarray, n_modes: Sequence[int], tol, n_target, start: str
 ) -> list[SubdomainModes]:
     """The one subdomain's start block ``G`` (in ``Phi``) for ``start="krylov"``."""
     if partition.n_subdomains != 1:
-        raise ModelError("start='krylov' needs one subdomain (the whole model)")
+        raise ModelError(f"start={start!r} needs one subdomain (the whole model)")
     if not tol or not n_target:
-        raise ModelError("start='krylov' needs a tolerance and a number of target modes")
+        raise ModelError(f"start={start!r} needs a tolerance and a number of target modes")
     d = partition.dofs(0)
     o, s = d[~is_s[d]], d[is_s[d]]
     n_q = int(n_modes[0])
     if not 0 < n_q <= o.size:
-        raise ModelError(f"start='krylov': cannot start {n_q} columns on {o.size} DOF")
+        raise ModelError(f"start={start!r}: cannot start {n_q} columns on {o.size} DOF")
+    if start == "lanczos":  # no start block: `_lanczos_columns` fills the columns
+        return [SubdomainModes(0, o, s, np.zeros(0), np.zeros((o.size, n_q)))]
     G = np.random.default_rng(KRYLOV_SEED).standard_normal((o.size, n_q))
     return [SubdomainModes(0, o, s, np.zeros(0), G)]
+
+
+def _lanczos_columns(
+    model: StructuralModel, interior: Interior, n_q: int, psi_cols: np.ndarray, T: np.ndarray
+) -> np.ndarray:
+    """Modal columns of ``start="lanczos"``: the lowest ``n_q`` modes less their ``Psi`` part.
+
+    ARPACK's shift-invert Lanczos on ``(K, M)`` at ``sigma = 0`` with ``OPinv = K^-1``
+    through the ``K_oo`` factor (`Interior.solve`: no factor of K), a fixed start vector,
+    the default tolerance. Each mode ``x`` enters as ``x_o - Psi_o x_s``, which vanishes on
+    the retained DOF: ``span(T)`` holds the modes themselves.
+    """
+    import scipy.sparse.linalg as spla
+
+    N = interior.n
+
+    def op(y):
+        return interior.solve(y, interior_block=False)[0]
+
+    v0 = np.ones(N) / np.sqrt(N)  # deterministic, as `lowest_modes`
+    OPinv = spla.LinearOperator((N, N), matvec=op, dtype=float)
+    w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=0.0, OPinv=OPinv, v0=v0)
+    X = X[:, np.argsort(w)]
+    o, s = interior.o, interior.s
+    Q = X[o] - T[np.ix_(o, psi_cols)] @ X[s] if s.size else X[o]
+    return Q / np.linalg.norm(Q, axis=0)
 
 
 def _diag_ratio_max(K: sp.spmatrix, M: sp.spmatrix) -> float:

@@ -6,12 +6,13 @@ gives only what they want (``--target-modes N`` or ``--fmax-hz F``) and not how 
 and why; whatever the user did give is kept as given.
 
 The fast path it picks when nothing else is said: one subdomain (the whole model less
-the retained DOF), no fixed-interface eigen-solve, and the certified refinement
-(`partcb.refine`) started from a fixed pseudo-random block of ``n_target + guard``
-columns (``start="krylov"`` of `partcb.methods.partitioned.partitioned_basis`). Every
-solve then goes through the one factorization of ``K_oo``, which is the same work as the
-one factorization of K a shift-invert Lanczos run needs, and the solves come in blocks
-of many right-hand sides.
+the retained DOF), no fixed-interface eigen-solve, and the lowest ``n_target + guard``
+modes of the full pencil by shift-invert Lanczos with ``K^-1`` applied through the one
+factorization of ``K_oo`` (``start="lanczos"`` of
+`partcb.methods.partitioned.partitioned_basis`), then the certificate of
+`partcb.certify`. The factorization of ``K_oo`` is the same work as the factorization
+of K a plain shift-invert Lanczos run needs, so the certified ROM costs that run plus
+one block solve for its certificate.
 """
 
 from __future__ import annotations
@@ -27,13 +28,21 @@ from ..model import StructuralModel
 __all__ = ["Plan", "choose_defaults", "guard_columns", "count_below"]
 
 
-def guard_columns(n_target: int) -> int:
-    """Modal columns above the targets in the Krylov start block.
+#: How the default path starts its modal columns (`partcb.methods.partitioned.partitioned_basis`).
+DEFAULT_START = "lanczos"
 
-    The highest target's quadratic bound takes its gap from the next Ritz value, so
-    the modes just above the targets must converge too; a wider block also makes each
-    step's block solve cheaper per column. Half the targets, at least 16.
+
+def guard_columns(n_target: int, start: str = DEFAULT_START) -> int:
+    """Modal columns above the targets.
+
+    The highest target's quadratic bound takes its gap from the next Ritz value, so the
+    modes just above the targets must be accurate too, and a cluster (a double mode of
+    a symmetric structure) may straddle the last target. Lanczos converges them all to
+    round-off: a few, ``max(4, n_target // 20)``. The random-block Krylov start needs a
+    wider block (half the targets, at least 16) to converge in few steps.
     """
+    if start == "lanczos":
+        return max(4, int(n_target) // 20)
     return max(16, int(n_target) // 2)
 
 
@@ -46,13 +55,13 @@ class Plan:
     n_subdomains : int or None
         METIS subdomains (None: the user's partition file decides).
     n_modes : int, sequence of int or None
-        The mode budget passed to `partcb.reduce` (``n_modes=``): with ``start="krylov"``
+        The mode budget passed to `partcb.reduce` (``n_modes=``): with ``start="lanczos"``
         the number of modal columns the refinement starts from.
     fmax_hz : float or None
         The band rule's ``f_max`` (only when the user chose the fixed-interface band).
     n_target : int or None
         Modes the tolerance applies to.
-    start : {"modes", "krylov"}
+    start : {"modes", "krylov", "lanczos"}
         Where the modal columns start (`partcb.methods.partitioned.partitioned_basis`).
     jobs : int
         Worker processes for per-subdomain work.
@@ -195,6 +204,13 @@ def choose_defaults(
     n_target = int(n_target)
     n_massive = int(np.count_nonzero(model.M.diagonal() > 0)) - len(retained)
     n_q = min(n_target + guard_columns(n_target), max(n_massive, 1))
+    how = (
+        "the lowest modes of the full pencil by shift-invert Lanczos with K^-1 through the "
+        "K_oo factor, then certified"
+        if DEFAULT_START == "lanczos"
+        else "started from a fixed random block and refined by block Krylov steps with "
+        "the K_oo factor"
+    )
     if n_target > n_q:
         raise ModelError(f"cannot certify {n_target} modes: the model has {n_q} DOF with mass")
     reasons.append(
@@ -203,9 +219,8 @@ def choose_defaults(
         "be the global problem solved twice"
     )
     reasons.append(
-        f"modes: {n_q} modal columns ({n_target} targets + {n_q - n_target} guard) started "
-        "from a fixed random block and refined by block Krylov steps with the K_oo factor "
-        "(no eigen-solve)"
+        f"modes: {n_q} modal columns ({n_target} targets + {n_q - n_target} guard): {how} "
+        "(no fixed-interface eigen-solve, no factor of K)"
     )
     n_jobs = jobs or 1
     if jobs is None:
@@ -213,4 +228,4 @@ def choose_defaults(
             f"jobs: 1 process (no per-subdomain work to spread; the factorization and the "
             f"block solves use the {cores} cores through the solver's threads)"
         )
-    return Plan(1, n_q, None, n_target, "krylov", n_jobs, tuple(reasons))
+    return Plan(1, n_q, None, n_target, DEFAULT_START, n_jobs, tuple(reasons))
