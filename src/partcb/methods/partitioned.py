@@ -618,7 +618,8 @@ def _lanczos_columns(
 ) -> np.ndarray:
     """Modal columns of ``start="lanczos"``: the lowest ``n_q`` modes less their ``Psi`` part.
 
-    ARPACK's shift-invert Lanczos on ``(K, M)`` at ``sigma = 0`` with ``OPinv = K^-1``
+    ARPACK's shift-invert Lanczos on ``(K, M)`` at ``sigma = 0`` (the certificate's mass
+    shift where K is singular) with ``OPinv = K^-1``
     through the ``K_oo`` factor (`Interior.solve`: no factor of K), a fixed start vector,
     the default tolerance. Each mode ``x`` enters as ``x_o - Psi_o x_s``, which vanishes on
     the retained DOF: ``span(T)`` holds the modes themselves.
@@ -632,7 +633,10 @@ def _lanczos_columns(
 
     v0 = np.ones(N) / np.sqrt(N)  # deterministic, as `lowest_modes`
     OPinv = spla.LinearOperator((N, N), matvec=op, dtype=float)
-    w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=0.0, OPinv=OPinv, v0=v0)
+    # sigma: the certificate's shift (the mass shift of a singular K), whose inverse
+    # `Interior.solve` applies
+    sig = interior.shift
+    w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv, v0=v0)
     X = X[:, np.argsort(w)]
     o, s = interior.o, interior.s
     Q = X[o] - T[np.ix_(o, psi_cols)] @ X[s] if s.size else X[o]
