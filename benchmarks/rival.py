@@ -95,16 +95,16 @@ def stage_lobpcg(n_dof, k, solver):
     X0 = np.random.default_rng(0).standard_normal((model.n_dof, b))
     t0 = time.perf_counter()
     F = factorize(model.K, solver=solver, name="K")
-    w, _ = spla.lobpcg(
-        model.K, X0, B=model.M, M=F.linear_operator(), largest=False, maxiter=100
-    )
+    w, _ = spla.lobpcg(model.K, X0, B=model.M, M=F.linear_operator(), largest=False, maxiter=100)
     t = time.perf_counter() - t0
     return {"t": t, "omega2": np.sort(w)[:k].tolist(), "peak_mb": scaling._rss_mb()[0]}
 
 
-def stage_partcb(n_dof, k, solver, keep):
+def stage_partcb(n_dof, k, solver, keep, start=None):
+    import dataclasses
+
     from partcb.methods import reduce
-    from partcb.methods.plan import choose_defaults
+    from partcb.methods.plan import choose_defaults, guard_columns
     from partcb.model import retained_dofs
     from partcb.parallel import make_executor
     from partcb.partition import metis_partition
@@ -113,6 +113,8 @@ def stage_partcb(n_dof, k, solver, keep):
     retained = retained_dofs(model)
     t0 = time.perf_counter()  # what `partcb reduce --target-modes k` does after loading
     plan = choose_defaults(model, retained, n_target=k, tol=TOL, solver=solver)
+    if start is not None and start != plan.start:  # a lever measured against the default
+        plan = dataclasses.replace(plan, start=start, n_modes=k + guard_columns(k, start))
     part = metis_partition(model, plan.n_subdomains or 1)
     with make_executor(plan.jobs) as ex:
         rom = reduce(
@@ -138,6 +140,7 @@ def stage_partcb(n_dof, k, solver, keep):
         "steps": rom.info["refine"]["steps"],
         "times_s": rom.info["times_s"],
         "plan": plan.summary(),
+        "start": plan.start,
         "peak_mb": scaling._rss_mb()[0],
     }
 
@@ -162,7 +165,9 @@ def bench(n_dof, ks, args) -> list[dict]:
         lob = None
         if k <= args.lobpcg_max_k:
             lob = scaling.run_child(stage_lobpcg, (n_dof, k, args.solver), args.timeout)
-        p = scaling.run_child(stage_partcb, (n_dof, k, args.solver, args.keep), args.timeout)
+        p = scaling.run_child(
+            stage_partcb, (n_dof, k, args.solver, args.keep, args.start), args.timeout
+        )
         rec = {
             "n_dof": r["n_dof"],
             "k": k,
@@ -183,7 +188,8 @@ def bench(n_dof, ks, args) -> list[dict]:
 
 HEAD = (
     "| N | k | eigsh+static s | err | N_r | peak MB | LOBPCG s | err | **partcb s** | err | "
-    "bound | N_r (certified) | steps | peak MB | **partcb / eigsh** | memory ratio | load |\n"
+    "bound | N_r (certified) | steps, start | peak MB | **partcb / eigsh** | memory ratio "
+    "| load |\n"
     "|" + "---|" * 17
 )
 
@@ -200,7 +206,8 @@ def row(r) -> str:
         f"| **{_f(p and p['t'])}** | {_f(r['err_partcb'], '{:.0e}')} "
         f"| {_f(p and p['bound'], '{:.1e}')} "
         f"| {'-' if p is None else str(p['n_r']) + ' (' + str(p['n_certified'] + 4) + ')'} "
-        f"| {_f(p and p['steps'], '{}')} | {_f(p and p['peak_mb'], '{:.0f}')} "
+        f"| {_f(p and p['steps'], '{}')} {'' if p is None else p['start']} "
+        f"| {_f(p and p['peak_mb'], '{:.0f}')} "
         f"| **{_f(r['ratio'])}** | {_f(r['mem_ratio'])} | {r['loadavg']:.1f} |"
     )
 
@@ -212,6 +219,10 @@ def main(argv=None) -> int:
     p.add_argument("--k", default="20,100,200,500", help="comma-separated mode counts")
     p.add_argument("--solver", default="auto", help="factorization back end (default auto)")
     p.add_argument("--keep", default="all", choices=("all", "certified"), help="partcb --keep")
+    p.add_argument(
+        "--start", choices=("lanczos", "krylov"), default=None,
+        help="partcb's start instead of the default path's (to measure the other lever)",
+    )  # fmt: skip
     p.add_argument("--lobpcg-max-k", type=int, default=100, help="largest k for LOBPCG")
     p.add_argument(
         "--reference", default="separate", choices=("separate", "rival"),
