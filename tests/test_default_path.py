@@ -134,3 +134,21 @@ def test_cli_default_path(lattice, tmp_path, capsys):
     capsys.readouterr()
     assert main([*argv, "--keep", "certified", "--tol", "0", "--out", str(tmp_path / "c.npz")]) == 2
     assert "--keep certified needs" in capsys.readouterr().err
+
+
+def test_lanczos_certificate_is_the_roms_own(lattice):
+    # the certificate computed in the build is handed to project(): it must be the
+    # certificate of the ROM's own eigenpairs, as a fresh one from scratch says
+    from partcb.certify import Interior, ritz_bounds
+    from partcb.linalg import factorize
+
+    m, _ = lattice
+    part = metis_partition(m, 1)
+    rom = reduce(m, partition=part, retained=RET, n_modes=[16], tol=1e-8, n_target=12,
+                 start="lanczos", sturm=True)  # fmt: skip
+    assert rom.info["certificate"]["sturm"]["passed"]
+    assert "refine" not in rom.info["times_s"] and rom.info["refine"]["steps"] == 0
+    o = np.setdiff1d(np.arange(m.n_dof), RET)
+    interior = Interior.build(m.K, m.M, o, RET, factorize(m.K[o][:, o]))
+    fresh = ritz_bounds(rom.omega2, rom.T, interior, Phi=rom.Phi)["linear_bound"]
+    assert np.allclose(rom.info["certificate"]["linear_bound"], fresh, rtol=1e-6, atol=1e-14)

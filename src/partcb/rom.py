@@ -31,6 +31,7 @@ __all__ = [
     "modal_state_space",
     "project",
     "project_subspace",
+    "reduced_modes",
 ]
 
 
@@ -337,6 +338,31 @@ def _exact_rigid(
     return w, 0.5 * (K_red + K_red.T)
 
 
+def reduced_modes(
+    model: StructuralModel, K_red: np.ndarray, M_red: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The reduced eigenproblem of Eq. (15): ``(omega2, Phi*, K*)``, ascending, sign-fixed.
+
+    The one place it is solved, so that a build that needs the ROM's eigenpairs early
+    (the certificate of a Lanczos-started basis) gets the very bits `project` will.
+    Rigid-body modes are made exactly rigid (`_exact_rigid`), which changes ``K*``.
+    """
+    try:
+        w, Phi = sla.eigh(K_red, M_red)
+    except np.linalg.LinAlgError:
+        raise SingularMatrixError(
+            "the reduced mass matrix T'MT is not positive definite: the basis has a "
+            "direction (almost) without mass, e.g. a massless retained DOF with every mode "
+            "of its subdomain kept; keep fewer modes or retain DOF that carry mass"
+        ) from None
+    # the one definiteness test every back end and method shares: a reduced eigenvalue
+    # is a Rayleigh quotient of K, so a negative one proves K indefinite
+    check_semidefinite(w, pencil_scale(model.K, model.M), "the reduced stiffness T'KT")
+    Phi = fix_signs(Phi)
+    w, K_red = _exact_rigid(w, Phi, K_red, M_red)
+    return w, Phi, K_red
+
+
 def project(
     model: StructuralModel, basis: Basis, *, method: str, keep_T: bool = True
 ) -> ReducedModel:
@@ -368,19 +394,7 @@ def project(
     S1_red = None if model.S1 is None else np.asarray(model.S1 @ T)
     S2_red = None if model.S2 is None else np.asarray(model.S2 @ T)
     t1 = time.perf_counter()
-    try:
-        w, Phi = sla.eigh(K_red, M_red)
-    except np.linalg.LinAlgError:
-        raise SingularMatrixError(
-            "the reduced mass matrix T'MT is not positive definite: the basis has a "
-            "direction (almost) without mass, e.g. a massless retained DOF with every mode "
-            "of its subdomain kept; keep fewer modes or retain DOF that carry mass"
-        ) from None
-    # the one definiteness test every back end and method shares: a reduced eigenvalue
-    # is a Rayleigh quotient of K, so a negative one proves K indefinite
-    check_semidefinite(w, pencil_scale(model.K, model.M), "the reduced stiffness T'KT")
-    Phi = fix_signs(Phi)
-    w, K_red = _exact_rigid(w, Phi, K_red, M_red)
+    w, Phi, K_red = reduced_modes(model, K_red, M_red)
     t2 = time.perf_counter()
     info = dict(basis.info)
     times = dict(info.get("times_s", {}))
@@ -446,9 +460,7 @@ def project_subspace(
         return None if A is None else 0.5 * (C.T @ A @ C + (C.T @ A @ C).T)
 
     K_red, M_red = cong(rom.K_red), cong(rom.M_red)
-    w, Phi = sla.eigh(K_red, M_red)
-    check_semidefinite(w, pencil_scale(model.K, model.M), "the reduced stiffness T'KT")
-    Phi = fix_signs(Phi)
+    w, Phi, K_red = reduced_modes(model, K_red, M_red)
     info = dict(rom.info)
     times = dict(info.get("times_s", {}))
     error_bound = None

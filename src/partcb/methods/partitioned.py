@@ -54,7 +54,13 @@ from ..linalg import (
 )
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
-from ..refine import DEFAULT_MAX_STEPS, dense_one_thread, refine_basis, target_count
+from ..refine import (
+    DEFAULT_MAX_STEPS,
+    RefineResult,
+    dense_one_thread,
+    refine_basis,
+    target_count,
+)
 from ..rom import Basis
 
 __all__ = [
@@ -503,7 +509,16 @@ def partitioned_basis(
         if cutoff_omega2 is None and start == "modes":
             tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
             cutoff_omega2 = min(tops) if tops else None
-        if tol:
+        cache = None
+        if tol and start == "lanczos":
+            # the modes are converged: certify the ROM project() will make, once, and
+            # refine only if a target misses tol (the certificate is handed to project)
+            t1 = time.perf_counter()
+            cache, refined = _lanczos_certificate(
+                model, T, is_q, interior, n_target, tol, sturm, cutoff_omega2, solver
+            )
+            times["certify_early"] = time.perf_counter() - t1
+        if tol and refined is None:
             with dense_one_thread():
                 refined = refine_basis(
                     T,
@@ -530,6 +545,7 @@ def partitioned_basis(
                 n_q=int(is_q.sum()),
                 cutoff=cutoff_omega2,
                 solver=solver,
+                cache=cache,
             )
     times["total"] = time.perf_counter() - tic
     info = {
@@ -563,14 +579,21 @@ def _certify(
     n_q: int,
     cutoff: float | None,
     solver: str,
+    cache: tuple | None = None,
 ) -> dict:
     """`partcb.certify.ritz_bounds` of the reduced eigenpairs `project` computes.
 
     The Ritz vectors ``T Phi`` are formed a chunk at a time. With ``sturm`` a Sturm count
     at a shift just above the target modes proves their index, and their quadratic bounds
     are recomputed with the proven gap (from the same residuals); if it fails (a mode is
-    missing) every bound falls back to the nearest-eigenvalue one.
+    missing) every bound falls back to the nearest-eigenvalue one. ``cache`` is
+    ``(omega2, T, Phi, bounds)`` of a certificate already computed: it is returned as it
+    is only for bit-identical eigenpairs of the same ``T``.
     """
+    if cache is not None:
+        w_c, T_c, Phi_c, b_c = cache
+        if T is T_c and np.array_equal(omega2, w_c) and np.array_equal(Phi, Phi_c):
+            return b_c
     with dense_one_thread():
         r = ritz_residuals(omega2, T, interior, Phi=Phi)
         b = ritz_bounds(omega2, T, interior, residuals=r)
@@ -588,6 +611,32 @@ def _certify(
         b["error_bound"] = b["linear_bound"]
     b["sturm"] = res.to_dict()
     return b
+
+
+def _lanczos_certificate(
+    model, T, is_q, interior, n_target, tol, sturm, cutoff, solver
+) -> tuple[tuple | None, RefineResult | None]:
+    """The certificate of a Lanczos-started basis, on the eigenpairs `project` will have.
+
+    Returns ``(cache, refined)``: the cache for `_certify` and a zero-step
+    `partcb.refine.RefineResult` if every target is within ``tol``, else ``(None, None)``
+    (the refinement takes over).
+    """
+    from ..rom import congruence, reduced_modes
+
+    w, Phi, _ = reduced_modes(model, congruence(model.K, T), congruence(model.M, T))
+    n_q = int(is_q.sum())
+    b = _certify(
+        w, T, Phi, interior=interior, sturm=sturm, n_target=n_target, n_q=n_q,
+        cutoff=cutoff, solver=solver,
+    )  # fmt: skip
+    n = int(min(max(n_target, 1), n_q))
+    bound = np.asarray(b["error_bound"])
+    worst = float(bound[:n].max())
+    if not worst <= tol:
+        return None, None
+    ok = bound[:n] <= tol
+    return (w, T, Phi, b), RefineResult(T, 0, [worst], bound, n, ok, n_q)
 
 
 #: Seed of the Krylov start block (deterministic bases).
