@@ -315,6 +315,12 @@ def _reduce(p: argparse.ArgumentParser):
             tol=args.tol,
             solver=args.solver,
         )
+        if plan.start != "modes" and (args.max_modes is not None or args.fmax_factor):
+            raise ModelError(
+                "--max-modes and --fmax-factor shape the fixed-interface band: they go with "
+                "--subdomains, --partition or --modes (the default path certifies every "
+                "mode below --fmax-hz)"
+            )
         if plan.reasons:
             say(args, plan.summary())
         args.subdomains, args.jobs = plan.n_subdomains or 1, plan.jobs
