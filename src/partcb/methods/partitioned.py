@@ -504,7 +504,7 @@ def partitioned_basis(
         if start == "lanczos":
             t1 = time.perf_counter()
             q = np.flatnonzero(is_q)
-            T[np.ix_(o, q)] = _lanczos_columns(model, interior, q.size, psi_cols, T)
+            T[np.ix_(o, q)] = _lanczos_columns(model, interior, q.size, psi_cols, T, tol)
             times["lanczos"] = time.perf_counter() - t1
         if cutoff_omega2 is None and start == "modes":
             tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
@@ -662,16 +662,28 @@ def _krylov_start(
     return [SubdomainModes(0, o, s, np.zeros(0), G)]
 
 
+#: ARPACK's tolerance on the default path: ``LANCZOS_TOL_FACTOR * sqrt(tol)``. The
+#: certified eigenvalue error is quadratic in the residual (Kato-Temple), so a residual
+#: of sqrt(tol) / 100 relative to the eigenvalue leaves a wide margin; ARPACK's default
+#: (machine precision) took 13-17% more solves at 24 and 210 modes of the 1e4 lattice.
+LANCZOS_TOL_FACTOR = 1e-2
+
+
 def _lanczos_columns(
-    model: StructuralModel, interior: Interior, n_q: int, psi_cols: np.ndarray, T: np.ndarray
+    model: StructuralModel,
+    interior: Interior,
+    n_q: int,
+    psi_cols: np.ndarray,
+    T: np.ndarray,
+    tol: float,
 ) -> np.ndarray:
     """Modal columns of ``start="lanczos"``: the lowest ``n_q`` modes less their ``Psi`` part.
 
     ARPACK's shift-invert Lanczos on ``(K, M)`` at ``sigma = 0`` (the certificate's mass
     shift where K is singular) with ``OPinv = K^-1``
     through the ``K_oo`` factor (`Interior.solve`: no factor of K), a fixed start vector,
-    the default tolerance. Each mode ``x`` enters as ``x_o - Psi_o x_s``, which vanishes on
-    the retained DOF: ``span(T)`` holds the modes themselves.
+    a tolerance of ``LANCZOS_TOL_FACTOR * sqrt(tol)``. Each mode ``x`` enters as
+    ``x_o - Psi_o x_s``, which vanishes on the retained DOF: ``span(T)`` holds the modes.
     """
     import scipy.sparse.linalg as spla
 
@@ -685,7 +697,8 @@ def _lanczos_columns(
     # sigma: the certificate's shift (the mass shift of a singular K), whose inverse
     # `Interior.solve` applies
     sig = interior.shift
-    w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv, v0=v0)
+    a_tol = LANCZOS_TOL_FACTOR * np.sqrt(tol)
+    w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv, v0=v0, tol=a_tol)
     X = X[:, np.argsort(w)]
     o, s = interior.o, interior.s
     Q = X[o] - T[np.ix_(o, psi_cols)] @ X[s] if s.size else X[o]
