@@ -93,7 +93,7 @@ def test_keep_certified_needs_a_tolerance(lattice):
     m, _ = lattice
     part = metis_partition(m, 1)
     with pytest.raises(ModelError, match="keep='certified'"):
-        reduce(m, partition=part, retained=RET, n_modes=10, keep="certified")
+        reduce(m, partition=part, retained=RET, n_modes=10, tol=0, keep="certified")
 
 
 def test_plan_defaults_and_overrides(lattice):
