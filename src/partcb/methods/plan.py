@@ -38,11 +38,12 @@ def guard_columns(n_target: int, start: str = DEFAULT_START) -> int:
     The highest target's quadratic bound takes its gap from the next Ritz value, so the
     modes just above the targets must be accurate too, and a cluster (a double mode of
     a symmetric structure) may straddle the last target. Lanczos converges them all to
-    round-off: a few, ``max(4, n_target // 20)``. The random-block Krylov start needs a
-    wider block (half the targets, at least 16) to converge in few steps.
+    its tolerance, so a few are enough: ``max(4, n_target // 50)`` (ARPACK's work grows
+    with the square of the modes asked for). The random-block Krylov start needs a wider
+    block (half the targets, at least 16) to converge in few steps.
     """
     if start == "lanczos":
-        return max(4, int(n_target) // 20)
+        return max(4, int(n_target) // 50)
     return max(16, int(n_target) // 2)
 
 
