@@ -152,3 +152,20 @@ def test_lanczos_certificate_is_the_roms_own(lattice):
     interior = Interior.build(m.K, m.M, o, RET, factorize(m.K[o][:, o]))
     fresh = ritz_bounds(rom.omega2, rom.T, interior, Phi=rom.Phi)["linear_bound"]
     assert np.allclose(rom.info["certificate"]["linear_bound"], fresh, rtol=1e-6, atol=1e-14)
+
+
+def test_cli_fmax_default_path(lattice, tmp_path, capsys):
+    # every mode below F certified, with no --modes: the Sturm count makes them the targets
+    m, w = lattice
+    save_model(m, tmp_path / "m.npz")
+    n = 5 + int(np.argmax(w[6:] > 1.01 * w[5:-1]))  # a gap above index n (modes in pairs)
+    f = float((w[n] * w[n + 1]) ** 0.25 / (2 * np.pi))  # between modes n and n + 1
+    argv = ["reduce", "--model", str(tmp_path / "m.npz"), "--retain", "12,40,41,97",
+            "--fmax-hz", f"{f:.6g}", "--keep", "certified",
+            "--out", str(tmp_path / "f.npz")]  # fmt: skip
+    assert main(argv) == 0
+    assert f"the {n + 1} exact modes below" in capsys.readouterr().out
+    rom = load_rom(tmp_path / "f.npz")
+    assert rom.freq_hz[n] < f < rom.freq_hz[n + 1]  # none missing below F, and all kept
+    assert np.all(np.asarray(rom.error_bound)[: n + 1] <= 1e-6)
+    assert main([*argv[:-2], "--max-modes", "4", "--out", str(tmp_path / "g.npz")]) == 2
