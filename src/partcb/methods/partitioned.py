@@ -45,6 +45,8 @@ from ..errors import FreeFreeError, IndefiniteError, ModelError, SingularMatrixE
 from ..linalg import (
     Factor,
     check_semidefinite,
+    dense_modes,
+    eigen,
     factorize,
     local_solver,
     lowest_modes,
@@ -697,9 +699,12 @@ def _lanczos_columns(
     # sigma: the certificate's shift (the mass shift of a singular K), whose inverse
     # `Interior.solve` applies
     sig = interior.shift
-    a_tol = LANCZOS_TOL_FACTOR * np.sqrt(tol)
-    w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv, v0=v0, tol=a_tol)
-    X = X[:, np.argsort(w)]
+    if N <= eigen.DENSE_EIG_MAX or n_q >= N - 1:  # small: ARPACK cannot, dense is exact
+        X = dense_modes(model.K.toarray(), model.M.toarray(), n_q, name="K")[1]
+    else:
+        a_tol = LANCZOS_TOL_FACTOR * np.sqrt(tol)
+        w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv, v0=v0, tol=a_tol)
+        X = X[:, np.argsort(w)]
     o, s = interior.o, interior.s
     Q = X[o] - T[np.ix_(o, psi_cols)] @ X[s] if s.size else X[o]
     return Q / np.linalg.norm(Q, axis=0)
