@@ -506,7 +506,7 @@ def partitioned_basis(
         if start == "lanczos":
             t1 = time.perf_counter()
             q = np.flatnonzero(is_q)
-            T[np.ix_(o, q)] = _lanczos_columns(model, interior, q.size, psi_cols, T, tol)
+            T[np.ix_(o, q)] = _lanczos_columns(model, interior, q.size, psi_cols, T, tol, solver)
             times["lanczos"] = time.perf_counter() - t1
         if cutoff_omega2 is None and start == "modes":
             tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
@@ -678,6 +678,7 @@ def _lanczos_columns(
     psi_cols: np.ndarray,
     T: np.ndarray,
     tol: float,
+    solver: str = "auto",
 ) -> np.ndarray:
     """Modal columns of ``start="lanczos"``: the lowest ``n_q`` modes less their ``Psi`` part.
 
@@ -703,11 +704,101 @@ def _lanczos_columns(
         X = dense_modes(model.K.toarray(), model.M.toarray(), n_q, name="K")[1]
     else:
         a_tol = LANCZOS_TOL_FACTOR * np.sqrt(tol)
-        w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv, v0=v0, tol=a_tol)
-        X = X[:, np.argsort(w)]
+        X = None
+        n_sl = slices(n_q) if sig == 0.0 else 1
+        if n_sl > 1:
+            X = _sliced_modes(model, OPinv, n_q, a_tol, n_sl, v0, solver)
+        if X is None:  # one run (or the slices could not prove their count)
+            w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv, v0=v0,
+                              tol=a_tol)  # fmt: skip
+            X = X[:, np.argsort(w)]
     o, s = interior.o, interior.s
     Q = X[o] - T[np.ix_(o, psi_cols)] @ X[s] if s.size else X[o]
     return Q / np.linalg.norm(Q, axis=0)
+
+
+#: Modes per spectrum slice of the Lanczos start (`slices`); below twice this, one run.
+SLICE_MODES = 150
+
+
+def slices(n_q: int) -> int:
+    """Spectrum slices for ``n_q`` modes: one per `SLICE_MODES` (one run below 2x that).
+
+    ARPACK's work for k modes grows like k^2 (it reorthogonalises ~2k Lanczos vectors,
+    memory-bound); s slices of k/s modes each cost one more LDL' factorization apiece.
+    """
+    return 1 if n_q < 2 * SLICE_MODES else int(np.ceil(n_q / SLICE_MODES))
+
+
+def _sliced_modes(model, OPinv0, n_q: int, a_tol: float, n_sl: int, v0, solver: str):
+    """The lowest ``n_q`` modes by spectrum slicing, every slice's count proved, or None.
+
+    The first slice is the lowest ``m = n_q / n_sl + 10`` modes at ``sigma = 0`` (the
+    ``K_oo`` factor's ``K^-1``). Each next shift is placed by a power-law fit of the
+    eigenvalues found, ``K - sigma M`` is factored (LDL', whose inertia counts the exact
+    modes below sigma, Sylvester) and ARPACK finds the ``m`` modes nearest it. A slice
+    whose new modes below sigma fall short of the count (a copy of a multiple eigenvalue
+    that Lanczos missed, or a gap between slices) is searched again with the modes found
+    deflated; if the count still fails, None (the caller runs one Lanczos instead).
+    """
+    import scipy.sparse.linalg as spla
+
+    K, M = model.K, model.M
+    N = K.shape[0]
+    m = int(np.ceil(n_q / n_sl)) + 10
+    w, X = spla.eigsh(K, k=m, M=M, sigma=0.0, OPinv=OPinv0, v0=v0, tol=a_tol)
+    order = np.argsort(w)
+    W, V = [w[order]], [X[:, order]]
+    count = m  # the lowest m, all of them (K - 0 M is positive definite)
+    while count < n_q:
+        found = np.concatenate(W)
+        i = np.arange(1, found.size + 1)
+        h = found.size // 2
+        beta, log_a = np.polyfit(np.log(i[h:]), np.log(found[h:]), 1)
+        # a third of the slice below its shift: the density grows with the frequency, so
+        # the m nearest modes reach less far below sigma than above
+        sigma = float(np.exp(log_a) * (count + m / 3) ** beta)
+        try:
+            G = factorize(sp.csr_matrix(K - sigma * M), solver=solver, name="K - sigma M",
+                          definite=False)  # fmt: skip
+        except SingularMatrixError:
+            return None  # sigma on an eigenvalue
+        n_below = G.stats.get("n_neg")
+        if n_below is None:
+            return None  # no inertia from this back end: nothing proves the count
+        top = float(found[-1])
+        w, X = spla.eigsh(K, k=m, M=M, sigma=sigma, OPinv=G.linear_operator(), v0=v0,
+                          tol=a_tol)  # fmt: skip
+        new = w > top * (1 + 1e-9)
+        W_new, V_new = w[new], X[:, new]
+        missing = n_below - count - int(np.sum(W_new < sigma))
+        if 0 < missing <= m // 2:
+            # search again with every mode found so far deflated (M-orthogonal projection)
+            Y = np.hstack([*V, V_new])
+            MY = M @ Y
+
+            def op(y, G=G, Y=Y, MY=MY):
+                z = G.solve(y - MY @ (Y.T @ y))
+                return z - Y @ (MY.T @ z)
+
+            P = spla.LinearOperator((N, N), matvec=op, dtype=float)
+            w2, X2 = spla.eigsh(K, k=missing + 2, M=M, sigma=sigma, OPinv=P, v0=v0,
+                                tol=a_tol)  # fmt: skip
+            keep = (w2 > top * (1 + 1e-9)) & (w2 < sigma)
+            W_new = np.concatenate([W_new, w2[keep]])
+            V_new = np.hstack([V_new, X2[:, keep]])
+            missing = n_below - count - int(np.sum(W_new < sigma))
+        del G
+        if missing != 0:
+            return None
+        order = np.argsort(W_new)
+        W.append(W_new[order])
+        V.append(V_new[:, order])
+        count = n_below + int(np.sum(W_new >= sigma))
+    w = np.concatenate(W)
+    X = np.hstack(V)
+    order = np.argsort(w)[:n_q]
+    return X[:, order]
 
 
 def _diag_ratio_max(K: sp.spmatrix, M: sp.spmatrix) -> float:
