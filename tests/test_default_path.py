@@ -169,3 +169,29 @@ def test_cli_fmax_default_path(lattice, tmp_path, capsys):
     assert rom.freq_hz[n] < f < rom.freq_hz[n + 1]  # none missing below F, and all kept
     assert np.all(np.asarray(rom.error_bound)[: n + 1] <= 1e-6)
     assert main([*argv[:-2], "--max-modes", "4", "--out", str(tmp_path / "g.npz")]) == 2
+
+
+def test_lanczos_slices_prove_their_count(monkeypatch):
+    # spectrum slicing on a model above the dense limit, slices of a dozen modes: the
+    # modes must be the lowest ones (each slice's count proved by its LDL' inertia)
+    import partcb.methods.partitioned as pm
+
+    m = partcb.lattice_truss(20, 4, 4)  # 912 DOF
+    w, _ = dense_modes(m.K.toarray(), m.M.toarray())
+    ret = np.array([12, 40, 41, 97])
+    monkeypatch.setattr(pm, "SLICE_MODES", 12)
+    used = []
+    orig = pm._sliced_modes
+
+    def spy(*a, **k):
+        used.append(orig(*a, **k))
+        return used[-1]
+
+    monkeypatch.setattr(pm, "_sliced_modes", spy)
+    part = metis_partition(m, 1)
+    rom = reduce(m, partition=part, retained=ret, n_modes=[34], tol=1e-8, n_target=30,
+                 start="lanczos")  # fmt: skip
+    assert len(used) == 1 and used[0] is not None  # sliced, not the one-run fallback
+    assert rom.info["refine"]["converged"]
+    rel = (rom.omega2[:30] - w[:30]) / w[:30]
+    assert np.all(rel > -1e-10) and np.all(rel <= rom.error_bound[:30] * (1 + 1e-9) + 1e-11)
