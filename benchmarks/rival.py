@@ -100,15 +100,18 @@ def stage_lobpcg(n_dof, k, solver):
     return {"t": t, "omega2": np.sort(w)[:k].tolist(), "peak_mb": scaling._rss_mb()[0]}
 
 
-def stage_partcb(n_dof, k, solver, keep, start=None):
+def stage_partcb(n_dof, k, solver, keep, start=None, slice_modes=None):
     import dataclasses
 
+    import partcb.methods.partitioned as pm
     from partcb.methods import reduce
     from partcb.methods.plan import choose_defaults, guard_columns
     from partcb.model import retained_dofs
     from partcb.parallel import make_executor
     from partcb.partition import metis_partition
 
+    if slice_modes is not None:  # the spectrum-slicing lever against its default
+        pm.SLICE_MODES = slice_modes
     model = _setup(n_dof, solver)
     retained = retained_dofs(model)
     t0 = time.perf_counter()  # what `partcb reduce --target-modes k` does after loading
@@ -141,6 +144,7 @@ def stage_partcb(n_dof, k, solver, keep, start=None):
         "times_s": rom.info["times_s"],
         "plan": plan.summary(),
         "start": plan.start,
+        "slices": pm.slices(plan.n_modes) if plan.start == "lanczos" else None,
         "peak_mb": scaling._rss_mb()[0],
     }
 
@@ -166,7 +170,9 @@ def bench(n_dof, ks, args) -> list[dict]:
         if k <= args.lobpcg_max_k:
             lob = scaling.run_child(stage_lobpcg, (n_dof, k, args.solver), args.timeout)
         p = scaling.run_child(
-            stage_partcb, (n_dof, k, args.solver, args.keep, args.start), args.timeout
+            stage_partcb,
+            (n_dof, k, args.solver, args.keep, args.start, args.slice_modes),
+            args.timeout,
         )
         rec = {
             "n_dof": r["n_dof"],
@@ -206,7 +212,8 @@ def row(r) -> str:
         f"| **{_f(p and p['t'])}** | {_f(r['err_partcb'], '{:.0e}')} "
         f"| {_f(p and p['bound'], '{:.1e}')} "
         f"| {'-' if p is None else str(p['n_r']) + ' (' + str(p['n_certified'] + 4) + ')'} "
-        f"| {_f(p and p['steps'], '{}')} {'' if p is None else p['start']} "
+        f"| {_f(p and p['steps'], '{}')} {'' if p is None else p['start']}"
+        f"{'' if p is None or not (p['slices'] or 0) > 1 else ' x' + str(p['slices'])} "
         f"| {_f(p and p['peak_mb'], '{:.0f}')} "
         f"| **{_f(r['ratio'])}** | {_f(r['mem_ratio'])} | {r['loadavg']:.1f} |"
     )
@@ -222,6 +229,11 @@ def main(argv=None) -> int:
     p.add_argument(
         "--start", choices=("lanczos", "krylov"), default=None,
         help="partcb's start instead of the default path's (to measure the other lever)",
+    )  # fmt: skip
+    p.add_argument(
+        "--slice-modes", type=int, default=None,
+        help="modes per spectrum slice of partcb's Lanczos (default: the library's; a "
+        "large number turns slicing off)",
     )  # fmt: skip
     p.add_argument("--lobpcg-max-k", type=int, default=100, help="largest k for LOBPCG")
     p.add_argument(
