@@ -15,6 +15,7 @@ nav:
   - Command line: cli.md
   - The paper, reproduced: paper.md
   - Scale and cluster: cluster.md
+  - Performance: performance.md
   - Theory: theory.md
   - Architecture: architecture.md
   - API reference: reference.md
