@@ -205,9 +205,18 @@ def choose_defaults(
     n_target = int(n_target)
     n_massive = int(np.count_nonzero(model.M.diagonal() > 0)) - len(retained)
     n_q = min(n_target + guard_columns(n_target), max(n_massive, 1))
+    from .partitioned import slices
+
+    n_sl = slices(n_q) if DEFAULT_START == "lanczos" else 1
     how = (
         "the lowest modes of the full pencil by shift-invert Lanczos with K^-1 through the "
-        "K_oo factor, then certified"
+        "K_oo factor"
+        + (
+            f", in {n_sl} spectrum slices (one LDL' factor and inertia count each)"
+            if n_sl > 1
+            else ""
+        )
+        + ", then certified"
         if DEFAULT_START == "lanczos"
         else "started from a fixed random block and refined by block Krylov steps with "
         "the K_oo factor"
