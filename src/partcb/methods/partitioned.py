@@ -718,7 +718,9 @@ def _lanczos_columns(
 
 
 #: Modes per spectrum slice of the Lanczos start (`slices`); below twice this, one run.
-SLICE_MODES = 150
+#: Off by default: at 1e4 DOF and 500 modes four slices of 150 took 75.8 s against
+#: 70.0 s for one run (same benchmark, shared machine) and 8% more memory.
+SLICE_MODES = 10**9
 
 
 def slices(n_q: int) -> int:
