@@ -18,6 +18,7 @@ nav:
   - Control-grade evidence: evidence.md
   - The paper, reproduced: paper.md
   - Scale and cluster: cluster.md
+  - Performance: performance.md
   - Theory: theory.md
   - Architecture: architecture.md
   - API reference: reference.md

@@ -73,11 +73,16 @@ def test_target_modes_beyond_the_modal_columns_is_not_a_silent_cut(folder):
     rc, _, err = _run(["reduce", *model, "--modes", "4", "--target-modes", "9",
                        "--out", str(rom), "-q"])  # fmt: skip
     assert rc == 2 and "--modes 4 keeps only 4 modal columns" in err and not rom.exists()
-    # with --fmax-hz only the budget knows: written, status 3
+    # with --fmax-hz on the fixed-interface path only the budget knows: written, status 3
+    rc, _, err = _run(["reduce", *model, "--subdomains", "2", "--fmax-hz", "0.1",
+                       "--target-modes", "20", "--out", str(rom), "-q"])  # fmt: skip
+    n_q = load_rom(rom).info["settings"]["refine"]["n_target"]
+    assert rc == 3 and n_q < 20 and f"--target-modes 20: only {n_q} modal columns" in err
+    # on the default path the count is checked against the model up front: refused
+    rom.unlink()
     rc, _, err = _run(["reduce", *model, "--fmax-hz", "0.1", "--target-modes", "50",
                        "--out", str(rom), "-q"])  # fmt: skip
-    n_q = load_rom(rom).info["settings"]["refine"]["n_target"]
-    assert rc == 3 and n_q < 50 and f"--target-modes 50: only {n_q} modal columns" in err
+    assert rc == 2 and "cannot certify 50 modes" in err and not rom.exists()
 
 
 def test_failed_sturm_count_exits_3_in_reduce_and_in_check(folder):

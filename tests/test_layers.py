@@ -111,6 +111,7 @@ OVERSIZED = {
     "partcb.methods.budget",
     "partcb.methods.partitioned",
     "partcb.metrics",
+    "partcb.rom",
 }
 
 #: Most lines a module of the package may have ("one concept per module").

@@ -25,7 +25,13 @@ import scipy.sparse as sp
 
 from .certify import Interior, ritz_bounds
 
-__all__ = ["RefineResult", "refine_basis", "target_count", "DEFAULT_MAX_STEPS"]
+__all__ = [
+    "RefineResult",
+    "refine_basis",
+    "target_count",
+    "dense_one_thread",
+    "DEFAULT_MAX_STEPS",
+]
 
 #: Most Krylov steps when a tolerance is asked for.
 DEFAULT_MAX_STEPS = 8
@@ -118,9 +124,13 @@ def _svqb(W: np.ndarray) -> np.ndarray:
     (Householder QR ran 10x slower on tall blocks here) and drops the directions whose
     singular value falls below ``DROP_RTOL`` of the largest.
     """
+    from threadpoolctl import threadpool_limits
+
     nrm = np.linalg.norm(W, axis=0)
     scale = np.where(nrm > 0, 1.0 / np.where(nrm > 0, nrm, 1.0), 0.0)
-    d, V = np.linalg.eigh((W.T @ W) * np.outer(scale, scale))
+    G = (W.T @ W) * np.outer(scale, scale)
+    with threadpool_limits(limits=1, user_api="blas"):  # small and dense: see _small_eigh
+        d, V = np.linalg.eigh(G)
     keep = d > (DROP_RTOL**2) * max(float(d.max(initial=0.0)), 1e-300) * W.shape[1]
     return scale[:, None] * (V[:, keep] / np.sqrt(d[keep]))
 
@@ -145,6 +155,19 @@ def _orthonormalise(W: np.ndarray, S: np.ndarray) -> np.ndarray:
         if np.abs(S.T @ W).max(initial=0.0) < 1e-12:
             break
     return W
+
+
+def dense_one_thread():
+    """A context with OpenBLAS (numpy's dense products) on one thread, MKL left alone.
+
+    The refinement's and certificate's dense products are tall and thin (N x a few
+    hundred); a second OpenBLAS thread gains little on an idle machine, and on a loaded
+    one its spinning made a 1e4-DOF refined build 3.5x slower (8.1 s against 2.3 s with
+    one thread, same run). MKL, which runs the PARDISO solves, keeps its threads.
+    """
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController().select(internal_api="openblas").limit(limits=1)
 
 
 def refine_basis(

@@ -63,7 +63,8 @@ class ModeBudget:
     n_modes : tuple of int
         ``n_iq`` per subdomain.
     rule : str
-        ``"explicit"``, ``"total"`` or ``"band"``.
+        ``"explicit"``, ``"total"``, ``"band"``, or ``"krylov"`` (no fixed-interface
+        modes: the count of modal columns a ``start="krylov"`` refinement starts from).
     cutoff_hz : float or None
         The frequency the subdomains were cut at: ``factor * fmax_hz`` for the band
         rule (or lower, where the cap bit), the highest kept fixed-interface frequency
@@ -417,6 +418,11 @@ def format_budget(budget: ModeBudget | dict) -> str:
     counts = ", ".join(map(str, b["n_modes"]))
     if b["rule"] == "explicit":
         head = f"mode budget (explicit): n_iq = {counts} (total {b['total']})"
+    elif b["rule"] == "krylov":
+        head = (
+            f"mode budget: {b['total']} modal columns of the full pencil, no "
+            "fixed-interface eigen-solve (every solve through the K_oo factor)"
+        )
     elif b["rule"] == "total":
         head = (
             f"mode budget (total {b['requested']}, lowest fixed-interface modes over all "
@@ -518,6 +524,7 @@ def budgeted_basis(
     n_target: int | None = None,
     sturm: bool = False,
     refine_progress: Callable[[int, float], None] | None = None,
+    start: str = "modes",
 ) -> Basis:
     """The partitioned basis (Eq. 13) with its mode budget chosen by `mode_budget`.
 
@@ -526,7 +533,9 @@ def budgeted_basis(
     fixed-interface eigen-solves it made), ``["solver_load"]`` the back end's first
     load. With ``tol`` the basis is refined (`partcb.refine`) until the reduced modes
     below the budget's cut-off (or the lowest ``n_target``) are certified to ``tol``;
-    ``max_steps``, ``sturm``, ``refine_progress`` as in `partitioned_basis`.
+    ``max_steps``, ``sturm``, ``refine_progress``, ``start`` as in `partitioned_basis`.
+    With ``start="krylov"`` or ``"lanczos"`` no fixed-interface mode is computed:
+    ``n_modes`` (a total on one subdomain) is the number of modal columns.
 
     Returns
     -------
@@ -543,18 +552,26 @@ def budgeted_basis(
     factorize(sp.identity(2, format="csr"), solver=solver)
     t_load = time.perf_counter() - t0
     t0 = time.perf_counter()
-    budget = mode_budget(
-        model,
-        partition,
-        retained,
-        n_modes,
-        fmax_hz=fmax_hz,
-        fmax_factor=fmax_factor,
-        max_modes=max_modes,
-        solver=solver,
-        executor=executor,
-        progress=progress,
-    )
+    if start != "modes":
+        if fmax_hz is not None or n_modes is None:
+            raise ModelError(f"start={start!r} takes a number of modal columns, not fmax_hz")
+        counts = [int(n_modes)] if np.isscalar(n_modes) else list(n_modes)
+        budget = dataclasses.replace(
+            budget_explicit(model, partition, retained, counts), rule="krylov"
+        )
+    else:
+        budget = mode_budget(
+            model,
+            partition,
+            retained,
+            n_modes,
+            fmax_hz=fmax_hz,
+            fmax_factor=fmax_factor,
+            max_modes=max_modes,
+            solver=solver,
+            executor=executor,
+            progress=progress,
+        )
     t_budget = time.perf_counter() - t0
     basis = partitioned_basis(
         model,
@@ -571,6 +588,7 @@ def budgeted_basis(
         sturm=sturm,
         cutoff_omega2=None if budget.cutoff_hz is None else (2 * np.pi * budget.cutoff_hz) ** 2,
         refine_progress=refine_progress,
+        start=start,
     )
     info = dict(basis.info, budget=budget.to_dict())
     # the budget solved the fixed-interface modes (the basis only checked and reused them):

@@ -45,6 +45,8 @@ from ..errors import FreeFreeError, IndefiniteError, ModelError, SingularMatrixE
 from ..linalg import (
     Factor,
     check_semidefinite,
+    dense_modes,
+    eigen,
     factor_with_mass_shift,
     factorize,
     local_solver,
@@ -56,7 +58,13 @@ from ..linalg import (
 )
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
-from ..refine import DEFAULT_MAX_STEPS, refine_basis, target_count
+from ..refine import (
+    DEFAULT_MAX_STEPS,
+    RefineResult,
+    dense_one_thread,
+    refine_basis,
+    target_count,
+)
 from ..rom import Basis
 
 __all__ = [
@@ -288,6 +296,7 @@ def partitioned_basis(
     certify: bool = True,
     sturm: bool = False,
     refine_progress: Callable[[int, float], None] | None = None,
+    start: Literal["modes", "krylov", "lanczos"] = "modes",
 ) -> Basis:
     """The basis ``T`` of the paper's theorem, Eq. (13), for any placement of retained DOF.
 
@@ -335,6 +344,20 @@ def partitioned_basis(
     refine_progress : callable, optional
         ``refine_progress(step, largest_bound)`` after each refinement step (in partcb
         ``progress`` always names a wrapper of a loop, tqdm-like, as in `budgeted_basis`).
+    start : {"modes", "krylov", "lanczos"}
+        Where the modal columns start. ``"modes"``: the fixed-interface modes (Eq. 5, the
+        paper). The other two need one subdomain, ``tol`` and ``n_target``, and solve no
+        fixed-interface problem (on one subdomain it *is* the global problem with the
+        retained DOF clamped, solved with a second factor): ``"krylov"``: the
+        ``n_modes[0]`` modal columns start as one inverse iteration ``K_oo^-1 M_oo G`` of
+        a fixed pseudo-random block ``G``, and the refinement (block Krylov with the
+        ``K_oo`` factor) finds the target modes from there; ``"lanczos"``: the lowest
+        ``n_modes[0]`` modes of the full pencil ``(K, M)`` by shift-invert Lanczos
+        (ARPACK) with ``K^-1`` applied through the same ``K_oo`` factor
+        (`partcb.certify.Interior`), less their part along the constraint columns. The
+        refinement then only certifies them (zero steps unless a bound misses ``tol``).
+        A free-free model (singular ``K_oo``) falls back from ``"lanczos"`` to
+        ``"krylov"``.
 
     Returns
     -------
@@ -376,7 +399,11 @@ def partitioned_basis(
     times["factor_K_oo"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    if subdomain_modes is None:
+    if start in ("krylov", "lanczos"):
+        if start == "lanczos" and (Z.shape[1] or shift != 0.0):
+            start = "krylov"  # the projections of a free-free build are the Krylov path's
+        subs = _krylov_start(partition, is_s, n_modes, tol, n_target, start)
+    elif subdomain_modes is None:
         subs = fixed_interface_modes(
             model, partition, retained, n_modes, solver=solver, shift=shift, executor=executor
         )
@@ -391,6 +418,13 @@ def partitioned_basis(
     c = 0
     for sm in subs:
         if sm.n_q:
+            if start in ("krylov", "lanczos"):  # one inverse iteration of M_oo G
+                if start == "krylov":
+                    R[:, c : c + sm.n_q] = M_oo @ sm.Phi
+                c += sm.n_q + sm.s.size
+                s_cols.extend(range(c - sm.s.size, c))
+                s_dofs.extend(sm.s)
+                continue
             K_i, M_i = model.K[sm.o][:, sm.o], model.M[sm.o][:, sm.o]
             R_i = K_i @ sm.Phi
             rigid = sm.omega2 <= FLOATING_RTOL * pencil_scale(K_i, M_i)
@@ -418,9 +452,12 @@ def partitioned_basis(
     # Solve in column blocks written straight into T: T is the only N x N_r array besides
     # R, and a block of SOLVE_BLOCK right-hand sides is as fast per vector as all of them.
     T = np.zeros((model.n_dof, n_r + Z.shape[1]))
-    for j in range(0, n_r, SOLVE_BLOCK):
-        jj = min(j + SOLVE_BLOCK, n_r)  # T has the null-space columns after n_r
-        T[o, j:jj] = _solve_K_oo(F, K_oo, M_oo, Z, shift, R[:, j:jj])
+    # the Lanczos start fills its modal columns below: solve the constraint columns only
+    todo = s_cols if start == "lanczos" else np.arange(n_r)
+    for j in range(0, todo.size, SOLVE_BLOCK):
+        # T has the null-space columns after n_r
+        J = todo[j : j + SOLVE_BLOCK]
+        T[o, J[0] : J[-1] + 1] = _solve_K_oo(F, K_oo, M_oo, Z, shift, R[:, J[0] : J[-1] + 1])
     times["solve_T"] = time.perf_counter() - t0
     del R
     T[s_dofs, s_cols] = 1.0
@@ -454,24 +491,39 @@ def partitioned_basis(
             alpha = mass_shift(K_oo, M_oo)
             F_a = factorize(K_oo + alpha * M_oo, solver=solver, name="K_oo + alpha M_oo")
             interior = Interior.build(model.K, model.M, o, s_dofs, F_a, -alpha)
-        if cutoff_omega2 is None:
+        if start == "lanczos":
+            t1 = time.perf_counter()
+            q = np.flatnonzero(is_q)
+            T[np.ix_(o, q)] = _lanczos_columns(model, interior, q.size, psi_cols, T, tol, solver)
+            times["lanczos"] = time.perf_counter() - t1
+        if cutoff_omega2 is None and start == "modes":
             tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
             cutoff_omega2 = min(tops) if tops else None
-        if tol:
-            refined = refine_basis(
-                T,
-                np.flatnonzero(is_q),
-                np.flatnonzero(~is_q),
-                interior,
-                lambda R: _solve_K_oo(F, K_oo, M_oo, Z, shift, R),
-                tol=tol,
-                n_target=n_target,
-                cutoff=cutoff_omega2,
-                max_steps=max_steps,
-                refine_progress=refine_progress,
-                blocks=(K_oo, M_oo),
-                overwrite_T=True,  # the unrefined T is not used again
+        cache = None
+        if tol and start == "lanczos":
+            # the modes are converged: certify the ROM project() will make, once, and
+            # refine only if a target misses tol (the certificate is handed to project)
+            t1 = time.perf_counter()
+            cache, refined = _lanczos_certificate(
+                model, T, is_q, interior, n_target, tol, sturm, cutoff_omega2, solver
             )
+            times["certify_early"] = time.perf_counter() - t1
+        if tol and refined is None:
+            with dense_one_thread():
+                refined = refine_basis(
+                    T,
+                    np.flatnonzero(is_q),
+                    np.flatnonzero(~is_q),
+                    interior,
+                    lambda R: _solve_K_oo(F, K_oo, M_oo, Z, shift, R),
+                    tol=tol,
+                    n_target=n_target,
+                    cutoff=cutoff_omega2,
+                    max_steps=max_steps,
+                    refine_progress=refine_progress,
+                    blocks=(K_oo, M_oo),
+                    overwrite_T=True,  # the unrefined T is not used again
+                )
             T = refined.T
             times["refine"] = time.perf_counter() - t0
         if certify or sturm:
@@ -483,6 +535,7 @@ def partitioned_basis(
                 n_q=int(is_q.sum()),
                 cutoff=cutoff_omega2,
                 solver=solver,
+                cache=cache,
             )
     times["total"] = time.perf_counter() - tic
     info = {
@@ -516,16 +569,24 @@ def _certify(
     n_q: int,
     cutoff: float | None,
     solver: str,
+    cache: tuple | None = None,
 ) -> dict:
     """`partcb.certify.ritz_bounds` of the reduced eigenpairs `project` computes.
 
     The Ritz vectors ``T Phi`` are formed a chunk at a time. With ``sturm`` a Sturm count
     at a shift just above the target modes proves their index, and their quadratic bounds
     are recomputed with the proven gap (from the same residuals); if it fails (a mode is
-    missing) every bound falls back to the nearest-eigenvalue one.
+    missing) every bound falls back to the nearest-eigenvalue one. ``cache`` is
+    ``(omega2, T, Phi, bounds)`` of a certificate already computed: it is returned as it
+    is only for bit-identical eigenpairs of the same ``T``.
     """
-    r = ritz_residuals(omega2, T, interior, Phi=Phi)
-    b = ritz_bounds(omega2, T, interior, residuals=r)
+    if cache is not None:
+        w_c, T_c, Phi_c, b_c = cache
+        if T is T_c and np.array_equal(omega2, w_c) and np.array_equal(Phi, Phi_c):
+            return b_c
+    with dense_one_thread():
+        r = ritz_residuals(omega2, T, interior, Phi=Phi)
+        b = ritz_bounds(omega2, T, interior, residuals=r)
     if not sturm:
         return b
     # the modes the tolerance is about: the refinement's targets, or the same rule
@@ -540,6 +601,194 @@ def _certify(
         b["error_bound"] = b["linear_bound"]
     b["sturm"] = res.to_dict()
     return b
+
+
+def _lanczos_certificate(
+    model, T, is_q, interior, n_target, tol, sturm, cutoff, solver
+) -> tuple[tuple | None, RefineResult | None]:
+    """The certificate of a Lanczos-started basis, on the eigenpairs `project` will have.
+
+    Returns ``(cache, refined)``: the cache for `_certify` and a zero-step
+    `partcb.refine.RefineResult` if every target is within ``tol``, else ``(None, None)``
+    (the refinement takes over).
+    """
+    from ..rom import congruence, reduced_modes
+
+    w, Phi, _ = reduced_modes(model, congruence(model.K, T), congruence(model.M, T))
+    n_q = int(is_q.sum())
+    b = _certify(
+        w, T, Phi, interior=interior, sturm=sturm, n_target=n_target, n_q=n_q,
+        cutoff=cutoff, solver=solver,
+    )  # fmt: skip
+    n = int(min(max(n_target, 1), n_q))
+    bound = np.asarray(b["error_bound"])
+    worst = float(bound[:n].max())
+    if not worst <= tol:
+        return None, None
+    ok = bound[:n] <= tol
+    return (w, T, Phi, b), RefineResult(T, 0, [worst], bound, n, ok, n_q)
+
+
+#: Seed of the Krylov start block (deterministic bases).
+KRYLOV_SEED = 0
+
+
+def _krylov_start(
+    partition: Partition, is_s: np.ndarray, n_modes: Sequence[int], tol, n_target, start: str
+) -> list[SubdomainModes]:
+    """The one subdomain's start block ``G`` (in ``Phi``) for ``start="krylov"``."""
+    if partition.n_subdomains != 1:
+        raise ModelError(f"start={start!r} needs one subdomain (the whole model)")
+    if not tol or not n_target:
+        raise ModelError(f"start={start!r} needs a tolerance and a number of target modes")
+    d = partition.dofs(0)
+    o, s = d[~is_s[d]], d[is_s[d]]
+    n_q = int(n_modes[0])
+    if not 0 < n_q <= o.size:
+        raise ModelError(f"start={start!r}: cannot start {n_q} columns on {o.size} DOF")
+    if start == "lanczos":  # no start block: `_lanczos_columns` fills the columns
+        return [SubdomainModes(0, o, s, np.zeros(0), np.zeros((o.size, n_q)))]
+    G = np.random.default_rng(KRYLOV_SEED).standard_normal((o.size, n_q))
+    return [SubdomainModes(0, o, s, np.zeros(0), G)]
+
+
+#: ARPACK's tolerance on the default path: ``LANCZOS_TOL_FACTOR * sqrt(tol)``. The
+#: certified eigenvalue error is quadratic in the residual (Kato-Temple), so a residual
+#: of sqrt(tol) / 100 relative to the eigenvalue leaves a wide margin; ARPACK's default
+#: (machine precision) took 13-17% more solves at 24 and 210 modes of the 1e4 lattice.
+LANCZOS_TOL_FACTOR = 1e-2
+
+
+def _lanczos_columns(
+    model: StructuralModel,
+    interior: Interior,
+    n_q: int,
+    psi_cols: np.ndarray,
+    T: np.ndarray,
+    tol: float,
+    solver: str = "auto",
+) -> np.ndarray:
+    """Modal columns of ``start="lanczos"``: the lowest ``n_q`` modes less their ``Psi`` part.
+
+    ARPACK's shift-invert Lanczos on ``(K, M)`` at ``sigma = 0`` (the certificate's mass
+    shift where K is singular) with ``OPinv = K^-1``
+    through the ``K_oo`` factor (`Interior.solve`: no factor of K), a fixed start vector,
+    a tolerance of ``LANCZOS_TOL_FACTOR * sqrt(tol)``. Each mode ``x`` enters as
+    ``x_o - Psi_o x_s``, which vanishes on the retained DOF: ``span(T)`` holds the modes.
+    """
+    import scipy.sparse.linalg as spla
+
+    N = interior.n
+
+    def op(y):
+        return interior.solve(y, interior_block=False)[0]
+
+    v0 = np.ones(N) / np.sqrt(N)  # deterministic, as `lowest_modes`
+    OPinv = spla.LinearOperator((N, N), matvec=op, dtype=float)
+    # sigma: the certificate's shift (the mass shift of a singular K), whose inverse
+    # `Interior.solve` applies
+    sig = interior.shift
+    if N <= eigen.DENSE_EIG_MAX or n_q >= N - 1:  # small: ARPACK cannot, dense is exact
+        X = dense_modes(model.K.toarray(), model.M.toarray(), n_q, name="K")[1]
+    else:
+        a_tol = LANCZOS_TOL_FACTOR * np.sqrt(tol)
+        X = None
+        n_sl = slices(n_q) if sig == 0.0 else 1
+        if n_sl > 1:
+            X = _sliced_modes(model, OPinv, n_q, a_tol, n_sl, v0, solver)
+        if X is None:  # one run (or the slices could not prove their count)
+            w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv, v0=v0,
+                              tol=a_tol)  # fmt: skip
+            X = X[:, np.argsort(w)]
+    o, s = interior.o, interior.s
+    Q = X[o] - T[np.ix_(o, psi_cols)] @ X[s] if s.size else X[o]
+    return Q / np.linalg.norm(Q, axis=0)
+
+
+#: Modes per spectrum slice of the Lanczos start (`slices`); below twice this, one run.
+#: Off by default: at 1e4 DOF and 500 modes four slices of 150 took 75.8 s against
+#: 70.0 s for one run (same benchmark, shared machine) and 8% more memory.
+SLICE_MODES = 10**9
+
+
+def slices(n_q: int) -> int:
+    """Spectrum slices for ``n_q`` modes: one per `SLICE_MODES` (one run below 2x that).
+
+    ARPACK's work for k modes grows like k^2 (it reorthogonalises ~2k Lanczos vectors,
+    memory-bound); s slices of k/s modes each cost one more LDL' factorization apiece.
+    """
+    return 1 if n_q < 2 * SLICE_MODES else int(np.ceil(n_q / SLICE_MODES))
+
+
+def _sliced_modes(model, OPinv0, n_q: int, a_tol: float, n_sl: int, v0, solver: str):
+    """The lowest ``n_q`` modes by spectrum slicing, every slice's count proved, or None.
+
+    The first slice is the lowest ``m = n_q / n_sl + 10`` modes at ``sigma = 0`` (the
+    ``K_oo`` factor's ``K^-1``). Each next shift is placed by a power-law fit of the
+    eigenvalues found, ``K - sigma M`` is factored (LDL', whose inertia counts the exact
+    modes below sigma, Sylvester) and ARPACK finds the ``m`` modes nearest it. A slice
+    whose new modes below sigma fall short of the count (a copy of a multiple eigenvalue
+    that Lanczos missed, or a gap between slices) is searched again with the modes found
+    deflated; if the count still fails, None (the caller runs one Lanczos instead).
+    """
+    import scipy.sparse.linalg as spla
+
+    K, M = model.K, model.M
+    N = K.shape[0]
+    m = int(np.ceil(n_q / n_sl)) + 10
+    w, X = spla.eigsh(K, k=m, M=M, sigma=0.0, OPinv=OPinv0, v0=v0, tol=a_tol)
+    order = np.argsort(w)
+    W, V = [w[order]], [X[:, order]]
+    count = m  # the lowest m, all of them (K - 0 M is positive definite)
+    while count < n_q:
+        found = np.concatenate(W)
+        i = np.arange(1, found.size + 1)
+        h = found.size // 2
+        beta, log_a = np.polyfit(np.log(i[h:]), np.log(found[h:]), 1)
+        # a third of the slice below its shift: the density grows with the frequency, so
+        # the m nearest modes reach less far below sigma than above
+        sigma = float(np.exp(log_a) * (count + m / 3) ** beta)
+        try:
+            G = factorize(sp.csr_matrix(K - sigma * M), solver=solver, name="K - sigma M",
+                          definite=False)  # fmt: skip
+        except SingularMatrixError:
+            return None  # sigma on an eigenvalue
+        n_below = G.stats.get("n_neg")
+        if n_below is None:
+            return None  # no inertia from this back end: nothing proves the count
+        top = float(found[-1])
+        w, X = spla.eigsh(K, k=m, M=M, sigma=sigma, OPinv=G.linear_operator(), v0=v0,
+                          tol=a_tol)  # fmt: skip
+        new = w > top * (1 + 1e-9)
+        W_new, V_new = w[new], X[:, new]
+        missing = n_below - count - int(np.sum(W_new < sigma))
+        if 0 < missing <= m // 2:
+            # search again with every mode found so far deflated (M-orthogonal projection)
+            Y = np.hstack([*V, V_new])
+            MY = M @ Y
+
+            def op(y, G=G, Y=Y, MY=MY):
+                z = G.solve(y - MY @ (Y.T @ y))
+                return z - Y @ (MY.T @ z)
+
+            P = spla.LinearOperator((N, N), matvec=op, dtype=float)
+            w2, X2 = spla.eigsh(K, k=missing + 2, M=M, sigma=sigma, OPinv=P, v0=v0,
+                                tol=a_tol)  # fmt: skip
+            keep = (w2 > top * (1 + 1e-9)) & (w2 < sigma)
+            W_new = np.concatenate([W_new, w2[keep]])
+            V_new = np.hstack([V_new, X2[:, keep]])
+            missing = n_below - count - int(np.sum(W_new < sigma))
+        del G
+        if missing != 0:
+            return None
+        order = np.argsort(W_new)
+        W.append(W_new[order])
+        V.append(V_new[:, order])
+        count = n_below + int(np.sum(W_new >= sigma))
+    w = np.concatenate(W)
+    X = np.hstack(V)
+    order = np.argsort(w)[:n_q]
+    return X[:, order]
 
 
 def _check_subdomain_modes(
