@@ -595,5 +595,6 @@ def budgeted_basis(
     # their time is the budget's
     times = dict(basis.info.get("times_s", {}))
     times.pop("subdomain_modes", None)
-    info["times_s"] = {"solver_load": t_load, "subdomain_modes": t_budget, **times}
+    stages = {"subdomain_modes": t_budget} if start == "modes" else {}  # none solved else
+    info["times_s"] = {"solver_load": t_load, **stages, **times}
     return dataclasses.replace(basis, info=info)
