@@ -195,3 +195,36 @@ def test_lanczos_slices_prove_their_count(monkeypatch):
     assert rom.info["refine"]["converged"]
     rel = (rom.omega2[:30] - w[:30]) / w[:30]
     assert np.all(rel > -1e-10) and np.all(rel <= rom.error_bound[:30] * (1 + 1e-9) + 1e-11)
+
+
+@pytest.mark.parametrize("free", [False, True])
+def test_block_lanczos_start_finds_the_lowest_modes(monkeypatch, free):
+    # the block solver instead of ARPACK (many modes); the free-free case solves at the
+    # certificate's mass shift; the modes must be the lowest, their bounds honest
+    import partcb.linalg.eigen as eigen
+    import partcb.methods.partitioned as pm
+
+    if free:
+        m, ret, n_rigid = free_truss(40), np.array([0, 1, 2, 4, 5, 11]), 6
+        monkeypatch.setattr(eigen, "DENSE_EIG_MAX", 10)  # above the dense limit
+    else:
+        m, ret, n_rigid = partcb.lattice_truss(20, 4, 4), np.array([12, 40, 41, 97]), 0
+    w, _ = dense_modes(m.K.toarray(), m.M.toarray())
+    monkeypatch.setattr(pm, "BLOCK_EIG_MIN", 8)
+    used = []
+    orig = pm._block_modes
+
+    def spy(*a, **k):
+        used.append(orig(*a, **k))
+        return used[-1]
+
+    monkeypatch.setattr(pm, "_block_modes", spy)
+    part = metis_partition(m, 1)
+    rom = reduce(m, partition=part, retained=ret, n_modes=[24], tol=1e-8, n_target=20,
+                 start="lanczos")  # fmt: skip
+    assert len(used) == 1 and used[0] is not None  # the block solver, not ARPACK
+    assert rom.info["refine"]["converged"] and rom.info["refine"]["steps"] == 0
+    assert np.abs(rom.omega2[:n_rigid]).max(initial=0) < 1e-8 * w[n_rigid]
+    rel = (rom.omega2[n_rigid:20] - w[n_rigid:20]) / w[n_rigid:20]
+    assert np.all(rel > -1e-10)
+    assert np.all(rel <= rom.error_bound[n_rigid:20] * (1 + 1e-9) + 1e-11)

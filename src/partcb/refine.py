@@ -16,6 +16,7 @@ the refined reduced model.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -165,9 +166,15 @@ def dense_one_thread():
     one its spinning made a 1e4-DOF refined build 3.5x slower (8.1 s against 2.3 s with
     one thread, same run). MKL, which runs the PARDISO solves, keeps its threads.
     """
+    return _openblas().limit(limits=1)
+
+
+@functools.lru_cache(maxsize=1)
+def _openblas():
+    """The OpenBLAS thread pools, found once (inspecting the loaded libraries is slow)."""
     from threadpoolctl import ThreadpoolController
 
-    return ThreadpoolController().select(internal_api="openblas").limit(limits=1)
+    return ThreadpoolController().select(internal_api="openblas")
 
 
 def refine_basis(

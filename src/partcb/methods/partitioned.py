@@ -696,13 +696,49 @@ def _lanczos_columns(
         n_sl = slices(n_q) if sig == 0.0 else 1
         if n_sl > 1:
             X = _sliced_modes(model, OPinv, n_q, a_tol, n_sl, v0, solver)
+        if X is None and n_q >= BLOCK_EIG_MIN:
+            X = _block_modes(interior, model.M, n_q, a_tol)
         if X is None:  # one run (or the slices could not prove their count)
-            w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv, v0=v0,
-                              tol=a_tol)  # fmt: skip
+            with dense_one_thread():
+                w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv,
+                                  v0=v0, tol=a_tol)  # fmt: skip
             X = X[:, np.argsort(w)]
     o, s = interior.o, interior.s
     Q = X[o] - T[np.ix_(o, psi_cols)] @ X[s] if s.size else X[o]
     return Q / np.linalg.norm(Q, axis=0)
+
+
+#: Modal columns from which the Lanczos start solves by blocks (`_block_modes`) instead
+#: of ARPACK. ARPACK reorthogonalises with one vector at a time (memory-bound) and solves
+#: one right-hand side per step; the block method solves 32 at once (16 ms a column
+#: against 36 ms alone on the 1e5 lattice) and orthogonalises by matrix products. It
+#: solves 2-3x as many columns, so it pays only for many modes: 1e5 lattice, 200 modes,
+#: 33 s of CPU against 59 s for ARPACK (864 against 503 columns); 20 modes, 7.4 s
+#: against 6.8 s (240 against 86 columns), `benchmarks/blockeig.py`.
+BLOCK_EIG_MIN = 50
+
+
+def _block_modes(interior: Interior, M, n_q: int, a_tol: float) -> np.ndarray | None:
+    """The lowest ``n_q`` modes by `partcb.linalg.blockeig.block_eigsh`, or None.
+
+    The block solve is `Interior.solve` (the ``K_oo`` factor and the Guyan system on the
+    retained DOF, at the certificate's shift); None if the restarts run out (ARPACK then
+    takes over) or if the space is too small for the block basis.
+    """
+    from ..linalg.blockeig import BlockEigNoConvergence, block_eigsh, fits
+
+    if not fits(interior.n, n_q):
+        return None
+
+    def solve(Y):
+        return interior.solve(Y, interior_block=False)[0]
+
+    try:
+        with dense_one_thread():
+            r = block_eigsh(solve, M, n_q, sigma=interior.shift, tol=a_tol)
+    except BlockEigNoConvergence:
+        return None
+    return r.X
 
 
 #: Modes per spectrum slice of the Lanczos start (`slices`); below twice this, one run.

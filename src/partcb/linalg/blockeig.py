@@ -1,0 +1,260 @@
+"""Block shift-invert Krylov-Schur: the eigenpairs of ``K x = lambda M x`` nearest above a shift.
+
+The operator is ``A = (K - sigma M)^-1 M``, self-adjoint in the M inner product, applied
+to a block of ``b`` vectors per factor solve (a sparse factor solves many right-hand
+sides at a lower cost per column than one, `partcb.linalg.Factor.solve`). Its largest
+eigenvalues ``theta = 1 / (lambda - sigma)`` are the eigenvalues ``lambda`` just above
+``sigma``: for ``sigma`` below the spectrum (``0`` for a positive definite K, a negative
+mass shift for a singular one) the lowest.
+
+The method is block Lanczos with full M-reorthogonalisation (classical Gram-Schmidt,
+twice), the projected matrix kept whole (so the restarted basis needs no tridiagonal
+form) and a thick restart on the Ritz vectors of the largest ``theta`` (the Krylov-Schur
+restart of Stewart, SIAM J. Matrix Anal. Appl. 23, 2001; block form as in Zhou & Saad,
+SIAM J. Matrix Anal. Appl. 29, 2008). A Ritz pair ``(theta, y)`` has the residual
+``A y - theta y = W R s_b`` (``W`` the next block, ``s_b`` the last block's rows of the
+Ritz vector's coordinates), known without a solve; it converges when that is at most
+``tol * theta`` in the M norm, the criterion of ARPACK's ``tol``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from ..errors import PartcbError
+
+__all__ = ["BlockEigResult", "BlockEigNoConvergence", "block_eigsh", "default_block", "fits"]
+
+#: Right-hand sides per block solve: MKL PARDISO's time per column on the 1e5 lattice
+#: falls from 36 ms (one) to 16 ms (32) and 13 ms (128).
+BLOCK = 32
+#: Seed of the start block (deterministic results).
+SEED = 0
+#: A direction of a new block whose M-norm falls below this (relative to the block's
+#: largest) after orthogonalisation is an invariant subspace: a random one replaces it.
+RANK_RTOL = 1e-10
+
+
+class BlockEigNoConvergence(PartcbError, ArithmeticError):
+    """The restarts ran out; ``result`` holds the pairs with their residuals so far."""
+
+    def __init__(self, message: str, result: BlockEigResult) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass(frozen=True)
+class BlockEigResult:
+    """The eigenpairs of `block_eigsh` and what they cost.
+
+    Attributes
+    ----------
+    omega2 : ndarray, shape (k,)
+        Eigenvalues ``lambda``, ascending.
+    X : ndarray, shape (N, k)
+        Their eigenvectors, M-orthonormal (``X' M X = I``).
+    residual : ndarray, shape (k,)
+        ``||A x - theta x||_M / theta`` of each pair (the convergence criterion).
+    n_calls : int
+        Calls of the solve operator.
+    n_columns : int
+        Right-hand sides solved in all (the solve work).
+    n_restarts : int
+        Thick restarts made.
+    """
+
+    omega2: np.ndarray
+    X: np.ndarray
+    residual: np.ndarray
+    n_calls: int
+    n_columns: int
+    n_restarts: int
+
+
+def default_block(k: int) -> int:
+    """The block size for ``k`` eigenpairs: `BLOCK`, fewer for a handful of pairs."""
+    return int(min(BLOCK, max(4, k)))
+
+
+def block_eigsh(
+    solve: Callable[[np.ndarray], np.ndarray],
+    M: sp.spmatrix | np.ndarray,
+    k: int,
+    *,
+    sigma: float = 0.0,
+    tol: float = 1e-12,
+    block: int | None = None,
+    max_dim: int | None = None,
+    max_restarts: int = 200,
+    seed: int = SEED,
+) -> BlockEigResult:
+    """The ``k`` eigenpairs of ``K x = lambda M x`` nearest above ``sigma``, by block solves.
+
+    Parameters
+    ----------
+    solve : callable
+        ``Y -> (K - sigma M)^-1 Y`` for a block ``Y`` of shape (N, b), in one call.
+    M : sparse or dense matrix, shape (N, N)
+        The mass matrix, symmetric positive definite.
+    k : int
+        Number of eigenpairs.
+    sigma : float
+        The shift ``solve`` was factored at; below the wanted eigenvalues.
+    tol : float
+        Relative residual ``||A x - theta x||_M <= tol * theta`` of every pair, with
+        ``A = (K - sigma M)^-1 M`` and ``theta = 1 / (lambda - sigma)`` (ARPACK's ``tol``).
+        The eigenvalue error is of the order of the residual squared over the gap.
+    block : int, optional
+        Right-hand sides per solve (default `default_block`).
+    max_dim : int, optional
+        Basis columns before a thick restart (default ``2 k + 2 block``, rounded up to a
+        multiple of ``block``).
+    max_restarts : int
+        Restarts before `BlockEigNoConvergence`.
+    seed : int
+        Seed of the random start block.
+
+    Returns
+    -------
+    BlockEigResult
+
+    Raises
+    ------
+    ValueError
+        If the space (N) is too small for ``k`` pairs with this block and basis.
+    BlockEigNoConvergence
+        If ``max_restarts`` restarts leave a pair above ``tol``.
+    """
+    N = M.shape[0]
+    b, m_max = _sizes(k, block, max_dim)
+    if not fits(N, k, block, max_dim):
+        raise ValueError(
+            f"block_eigsh: {k} pairs with block {b} need a basis of {m_max} + {b} columns, "
+            f"the space has {N}: use a dense eigen-solver"
+        )
+    rng = np.random.default_rng(seed)
+    V = np.empty((N, m_max + b), order="F")
+    H = np.zeros((m_max + b, m_max + b))
+    V[:, :b], _, MV = _m_orthonormalise(rng.standard_normal((N, b)), M, V[:, :0], rng)
+    calls = columns = restarts = 0
+    j = 0  # the block V[:, j:j+b] is the one expanded next
+    while True:
+        W = np.asfortranarray(solve(MV))
+        calls, columns = calls + 1, columns + b
+        m = j + b
+        Vm = V[:, :m]
+        h = np.zeros((m, b))
+        for _ in range(2):  # CGS2: one pass leaves ~eps * ||A|| / theta_min behind
+            c = Vm.T @ (M @ W)
+            W -= Vm @ c
+            h += c
+        W, R, MV = _m_orthonormalise(W, M, Vm, rng)
+        H[:m, j:m] = h
+        H[j:m, :m] = h.T
+        theta, S = sla.eigh(H[:m, :m], check_finite=False)
+        theta, S = theta[::-1], S[:, ::-1]  # largest first: the wanted end
+        res = np.linalg.norm(R @ S[j:m, :], axis=0) / np.abs(theta)
+        if np.all(res[:k] <= tol):
+            break
+        if m + b <= m_max:
+            V[:, m : m + b] = W
+            H[m : m + b, j:m] = R
+            H[j:m, m : m + b] = R.T
+            j = m
+            continue
+        if restarts == max_restarts:
+            raise BlockEigNoConvergence(
+                f"block_eigsh: {int(np.sum(res[:k] > tol))} of {k} pairs above tol = {tol:.1e} "
+                f"after {restarts} restarts",
+                _result(theta[:k], Vm @ S[:, :k], res[:k], sigma, calls, columns, restarts),
+            )
+        # thick restart: the Ritz vectors of the p largest theta, then the next block
+        p = _kept(k, m, b, int(np.sum(res[:k] <= tol)))
+        V[:, :p] = Vm @ S[:, :p]
+        V[:, p : p + b] = W
+        C = R @ S[j:m, :p]
+        H[:] = 0.0
+        H[:p, :p] = np.diag(theta[:p])
+        H[p : p + b, :p] = C
+        H[:p, p : p + b] = C.T
+        j = p
+        restarts += 1
+    return _result(theta[:k], Vm @ S[:, :k], res[:k], sigma, calls, columns, restarts)
+
+
+def _sizes(k: int, block: int | None, max_dim: int | None) -> tuple[int, int]:
+    """The block and the basis columns before a restart (a multiple of the block)."""
+    b = int(block or default_block(k))
+    m_max = int(max_dim or 2 * k + 2 * b)
+    return b, b * int(np.ceil(max(m_max, k + 2 * b) / b))
+
+
+def fits(N: int, k: int, block: int | None = None, max_dim: int | None = None) -> bool:
+    """Whether `block_eigsh` can find ``k`` pairs in a space of dimension ``N``."""
+    b, m_max = _sizes(k, block, max_dim)
+    return 0 < k and m_max + b <= N
+
+
+def _kept(k: int, m: int, b: int, n_conv: int) -> int:
+    """Ritz vectors kept at a restart: the ``k`` wanted, half the rest, one block free."""
+    return int(min(m - b, k + max(b, (m - k) // 2)))
+
+
+def _result(theta, X, res, sigma, calls, columns, restarts) -> BlockEigResult:
+    order = np.argsort(sigma + 1.0 / theta)
+    return BlockEigResult(
+        omega2=(sigma + 1.0 / theta)[order],
+        X=np.ascontiguousarray(X[:, order]),
+        residual=res[order],
+        n_calls=calls,
+        n_columns=columns,
+        n_restarts=restarts,
+    )
+
+
+def _m_orthonormalise(
+    W: np.ndarray, M, V: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``W = Q R`` with ``Q' M Q = I``, ``Q`` M-orthogonal to ``V``; returns ``(Q, R, M Q)``.
+
+    SVQB (Stathopoulos & Wu, SIAM J. Sci. Comput. 23, 2002) twice, on one product
+    ``M W`` (``M Q = (M W) C`` is exact). A direction ``W`` does not span (an invariant
+    subspace reached) is replaced by a random one orthogonalised against ``V`` and the
+    rest, with a zero row of ``R``.
+    """
+    b = W.shape[1]
+    MW = M @ W
+    R = np.eye(b)
+    for _ in range(2):
+        G = W.T @ MW
+        G = 0.5 * (G + G.T)
+        d = np.sqrt(np.maximum(np.diag(G), np.finfo(float).tiny))
+        lam, U = np.linalg.eigh(G / np.outer(d, d))
+        good = lam > RANK_RTOL**2 * max(float(lam.max()), 0.0) * b
+        if not good.all():
+            return _fill_rank(W, M, V, rng, R, d, lam, U, good)
+        C = (U / np.sqrt(lam)) / d[:, None]
+        W, MW = W @ C, MW @ C
+        R = (np.sqrt(lam)[:, None] * U.T * d) @ R
+    return np.asfortranarray(W), R, MW
+
+
+def _fill_rank(W, M, V, rng, R, d, lam, U, good):
+    """`_m_orthonormalise` of a rank-deficient ``W``: the deficient directions random."""
+    b = W.shape[1]
+    C = (U[:, good] / np.sqrt(lam[good])) / d[:, None]
+    Q = W @ C
+    R_good = (np.sqrt(lam[good])[:, None] * U[:, good].T * d) @ R
+    Z = rng.standard_normal((W.shape[0], b - int(good.sum())))
+    basis = np.hstack([V, Q])
+    for _ in range(2):
+        Z -= basis @ (basis.T @ (M @ Z))
+    Z, _, _ = _m_orthonormalise(Z, M, basis, rng)
+    Q = np.hstack([Q, Z])
+    R = np.vstack([R_good, np.zeros((Z.shape[1], b))])
+    return np.asfortranarray(Q), R, M @ Q

@@ -1,0 +1,86 @@
+"""Block shift-invert Krylov-Schur (`partcb.linalg.blockeig`) against dense eigen-solves."""
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from partcb.linalg.blockeig import BlockEigNoConvergence, block_eigsh
+
+
+def _pencil(n, seed, lam=None):
+    """A sparse SPD pencil (K, M) with eigenvalues ``lam`` (random if None)."""
+    rng = np.random.default_rng(seed)
+    if lam is None:
+        lam = np.sort(rng.uniform(1.0, 1e3, n))
+    # K = M L M: eigenvalues of (K, M) are those of L M (M diagonal, SPD)
+    d = rng.uniform(0.5, 2.0, n)
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    L = (Q * lam) @ Q.T
+    Ms = np.sqrt(d)
+    K = (Ms[:, None] * L) * Ms[None, :]
+    K = 0.5 * (K + K.T)
+    return sp.csr_matrix(K), sp.diags(d).tocsr(), lam
+
+
+def _solver(K, M, sigma):
+    lu = sla.cho_factor((K - sigma * M).toarray())
+    return lambda Y: sla.cho_solve(lu, Y)
+
+
+@pytest.mark.parametrize("k, block", [(5, None), (12, 4), (30, 8)])
+def test_lowest_pairs_match_a_dense_eigen_solve(k, block):
+    K, M, _ = _pencil(400, seed=k)
+    ref = sla.eigh(K.toarray(), M.toarray(), eigvals_only=True)[:k]
+    r = block_eigsh(_solver(K, M, 0.0), M, k, tol=1e-10, block=block)
+    np.testing.assert_allclose(r.omega2, ref, rtol=1e-12)
+    # the vectors are M-orthonormal eigenvectors to the stated residual
+    np.testing.assert_allclose(r.X.T @ (M @ r.X), np.eye(k), atol=1e-11)
+    res = np.linalg.norm(K @ r.X - (M @ r.X) * r.omega2, axis=0) / r.omega2
+    assert res.max() < 1e-6
+    assert (r.residual <= 1e-10).all()
+    assert r.n_columns == r.n_calls * (block or min(32, max(4, k)))
+
+
+def test_a_triple_eigenvalue_is_found_three_times():
+    lam = np.concatenate([[2.0, 2.0, 2.0], np.linspace(3.0, 500.0, 297)])
+    K, M, lam = _pencil(300, seed=1, lam=lam)
+    r = block_eigsh(_solver(K, M, 0.0), M, 6, tol=1e-10, block=4)
+    np.testing.assert_allclose(r.omega2, np.sort(lam)[:6], rtol=1e-11)
+    # the three copies span the eigenspace (not one vector three times)
+    assert np.linalg.matrix_rank(r.X[:, :3], tol=1e-8) == 3
+
+
+def test_a_negative_shift_finds_the_rigid_modes_of_a_singular_pencil():
+    lam = np.concatenate([[0.0, 0.0], np.linspace(1.0, 100.0, 248)])
+    K, M, lam = _pencil(250, seed=2, lam=lam)
+    r = block_eigsh(_solver(K, M, -0.5), M, 5, sigma=-0.5, tol=1e-11)
+    np.testing.assert_allclose(r.omega2, np.sort(lam)[:5], atol=1e-9)
+
+
+def test_same_input_gives_bitwise_the_same_pairs():
+    K, M, _ = _pencil(300, seed=3)
+    a = block_eigsh(_solver(K, M, 0.0), M, 10, tol=1e-8)
+    b = block_eigsh(_solver(K, M, 0.0), M, 10, tol=1e-8)
+    assert np.array_equal(a.omega2, b.omega2) and np.array_equal(a.X, b.X)
+
+
+def test_restarts_converge_with_a_small_basis():
+    K, M, _ = _pencil(400, seed=4)
+    ref = sla.eigh(K.toarray(), M.toarray(), eigvals_only=True)[:20]
+    r = block_eigsh(_solver(K, M, 0.0), M, 20, tol=1e-10, block=4, max_dim=28)
+    assert r.n_restarts > 0
+    np.testing.assert_allclose(r.omega2, ref, rtol=1e-12)
+
+
+def test_no_convergence_raises_with_the_pairs_so_far():
+    K, M, _ = _pencil(400, seed=5)
+    with pytest.raises(BlockEigNoConvergence) as e:
+        block_eigsh(_solver(K, M, 0.0), M, 20, tol=1e-14, block=4, max_dim=28, max_restarts=0)
+    assert e.value.result.omega2.size == 20
+
+
+def test_a_space_too_small_is_refused():
+    K, M, _ = _pencil(40, seed=6)
+    with pytest.raises(ValueError, match="dense"):
+        block_eigsh(_solver(K, M, 0.0), M, 10, block=8)
