@@ -16,7 +16,6 @@ the refined reduced model.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -30,7 +29,6 @@ __all__ = [
     "RefineResult",
     "refine_basis",
     "target_count",
-    "dense_one_thread",
     "DEFAULT_MAX_STEPS",
 ]
 
@@ -156,25 +154,6 @@ def _orthonormalise(W: np.ndarray, S: np.ndarray) -> np.ndarray:
         if np.abs(S.T @ W).max(initial=0.0) < 1e-12:
             break
     return W
-
-
-def dense_one_thread():
-    """A context with OpenBLAS (numpy's dense products) on one thread, MKL left alone.
-
-    The refinement's and certificate's dense products are tall and thin (N x a few
-    hundred); a second OpenBLAS thread gains little on an idle machine, and on a loaded
-    one its spinning made a 1e4-DOF refined build 3.5x slower (8.1 s against 2.3 s with
-    one thread, same run). MKL, which runs the PARDISO solves, keeps its threads.
-    """
-    return _openblas().limit(limits=1)
-
-
-@functools.lru_cache(maxsize=1)
-def _openblas():
-    """The OpenBLAS thread pools, found once (inspecting the loaded libraries is slow)."""
-    from threadpoolctl import ThreadpoolController
-
-    return ThreadpoolController().select(internal_api="openblas")
 
 
 def refine_basis(

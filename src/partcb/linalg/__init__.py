@@ -22,7 +22,8 @@ The rooms: `backend` (what a back end is: the `Backend` record and its `Build`
 protocol), one module per back end (`superlu`, `pardiso`, `cholmod`, `mumps`), `factor`
 (the registry, `Factor`, `factorize`), `eigen` (`lowest_modes`, `dense_modes`, the mass-shift retry
 `factor_with_mass_shift`),
-`spectrum` (rigid-body rule, spectrum scale, mass shift, signs) and `inertia`. Code
+`spectrum` (rigid-body rule, spectrum scale, mass shift, signs), `inertia`, `blockeig`
+(block shift-invert Krylov-Schur) and `threads` (the dense products' thread pool). Code
 outside this package imports from ``partcb.linalg`` itself, never a back-end module.
 """
 
@@ -55,6 +56,7 @@ from .spectrum import (
     n_massive,
     pencil_scale,
 )
+from .threads import dense_one_thread
 
 __all__ = [
     "SingularMatrixError",
@@ -82,4 +84,5 @@ __all__ = [
     "local_solver",
     "resolve_solver",
     "out_of_core",
+    "dense_one_thread",
 ]

@@ -18,7 +18,7 @@ from typing import Literal
 import numpy as np
 
 from ..errors import ModelError
-from ..linalg import SOLVER_NAMES
+from ..linalg import SOLVER_NAMES, dense_one_thread
 from ..model import StructuralModel, parse_dofs
 from ..partition import Partition, metis_partition
 from ..refine import DEFAULT_MAX_STEPS
@@ -249,20 +249,23 @@ def reduce(
         raise ModelError("keep='certified' needs a refined partitioned build (a tolerance > 0)")
     if m.free_free:
         options["free_free"] = free_free
-    built = m.build(
-        model,
-        partition=partition,
-        n_modes=n_modes,
-        retained=retained,
-        solver=solver,
-        executor=executor,
-        **options,
-    )
-    if m.first_order:
-        return built
-    rom = project(model, built, method=m.name, keep_T=keep_T)
-    if keep == "certified":
-        rom = keep_certified(model, rom, built, keep_T=keep_T)
+    # numpy's dense products on one thread: the sparse solver's threads (MKL's, which
+    # spin between solves) keep the cores, and the products here are tall and thin
+    with dense_one_thread():
+        built = m.build(
+            model,
+            partition=partition,
+            n_modes=n_modes,
+            retained=retained,
+            solver=solver,
+            executor=executor,
+            **options,
+        )
+        if m.first_order:
+            return built
+        rom = project(model, built, method=m.name, keep_T=keep_T)
+        if keep == "certified":
+            rom = keep_certified(model, rom, built, keep_T=keep_T)
     return rom
 
 

@@ -46,6 +46,7 @@ from ..linalg import (
     Factor,
     check_semidefinite,
     dense_modes,
+    dense_one_thread,
     eigen,
     factor_with_mass_shift,
     factorize,
@@ -61,7 +62,6 @@ from ..partition import Partition
 from ..refine import (
     DEFAULT_MAX_STEPS,
     RefineResult,
-    dense_one_thread,
     refine_basis,
     target_count,
 )
