@@ -127,7 +127,7 @@ def row(r) -> str:
 
 
 def main(argv=None) -> int:
-    from partcb.methods.partitioned import LANCZOS_TOL_FACTOR
+    from partcb.methods.lanczos import LANCZOS_TOL_FACTOR
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="1e4", help="comma-separated DOF counts")

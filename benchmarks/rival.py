@@ -103,7 +103,7 @@ def stage_lobpcg(n_dof, k, solver):
 def stage_partcb(n_dof, k, solver, keep, start=None, slice_modes=None):
     import dataclasses
 
-    import partcb.methods.partitioned as pm
+    import partcb.methods.lanczos as pm
     from partcb.methods import reduce
     from partcb.methods.plan import choose_defaults, guard_columns
     from partcb.model import retained_dofs

@@ -174,20 +174,20 @@ def test_cli_fmax_default_path(lattice, tmp_path, capsys):
 def test_lanczos_slices_prove_their_count(monkeypatch):
     # spectrum slicing on a model above the dense limit, slices of a dozen modes: the
     # modes must be the lowest ones (each slice's count proved by its LDL' inertia)
-    import partcb.methods.partitioned as pm
+    import partcb.methods.lanczos as pm
 
     m = partcb.lattice_truss(20, 4, 4)  # 912 DOF
     w, _ = dense_modes(m.K.toarray(), m.M.toarray())
     ret = np.array([12, 40, 41, 97])
     monkeypatch.setattr(pm, "SLICE_MODES", 12)
     used = []
-    orig = pm._sliced_modes
+    orig = pm.sliced_modes
 
     def spy(*a, **k):
         used.append(orig(*a, **k))
         return used[-1]
 
-    monkeypatch.setattr(pm, "_sliced_modes", spy)
+    monkeypatch.setattr(pm, "sliced_modes", spy)
     part = metis_partition(m, 1)
     rom = reduce(m, partition=part, retained=ret, n_modes=[34], tol=1e-8, n_target=30,
                  start="lanczos")  # fmt: skip
@@ -202,7 +202,7 @@ def test_block_lanczos_start_finds_the_lowest_modes(monkeypatch, free):
     # the block solver instead of ARPACK (many modes); the free-free case solves at the
     # certificate's mass shift; the modes must be the lowest, their bounds honest
     import partcb.linalg.eigen as eigen
-    import partcb.methods.partitioned as pm
+    import partcb.methods.lanczos as pm
 
     if free:
         m, ret, n_rigid = free_truss(40), np.array([0, 1, 2, 4, 5, 11]), 6
@@ -212,13 +212,13 @@ def test_block_lanczos_start_finds_the_lowest_modes(monkeypatch, free):
     w, _ = dense_modes(m.K.toarray(), m.M.toarray())
     monkeypatch.setattr(pm, "BLOCK_EIG_MIN", 8)
     used = []
-    orig = pm._block_modes
+    orig = pm.block_modes
 
     def spy(*a, **k):
         used.append(orig(*a, **k))
         return used[-1]
 
-    monkeypatch.setattr(pm, "_block_modes", spy)
+    monkeypatch.setattr(pm, "block_modes", spy)
     part = metis_partition(m, 1)
     rom = reduce(m, partition=part, retained=ret, n_modes=[24], tol=1e-8, n_target=20,
                  start="lanczos")  # fmt: skip

@@ -109,7 +109,6 @@ def test_the_cycle_check_sees_a_cycle(monkeypatch):
 OVERSIZED = {
     "partcb.certify",
     "partcb.methods.budget",
-    "partcb.methods.partitioned",
     "partcb.metrics",
     "partcb.rom",
 }

@@ -205,7 +205,7 @@ def test_shifted_solve_without_null_space_is_exact(truss):
     # structure), the shifted factor has no null space to deflate: the solve must still
     # return K_oo^-1 R, not (K_oo + alpha M_oo)^-1 R
     from partcb.linalg import factorize, mass_shift
-    from partcb.methods.partitioned import _solve_K_oo
+    from partcb.methods.koo import solve_K_oo
 
     model, _, _, lab = truss
     o = np.setdiff1d(np.arange(model.n_dof), _dofs(lab, R321))
@@ -213,7 +213,7 @@ def test_shifted_solve_without_null_space_is_exact(truss):
     alpha = 10 * mass_shift(K, M)
     F = factorize(K + alpha * M, solver="splu")
     R = np.random.default_rng(1).standard_normal((o.size, 3))
-    X = _solve_K_oo(F, K, M, np.zeros((o.size, 0)), -alpha, R)
+    X = solve_K_oo(F, K, M, np.zeros((o.size, 0)), -alpha, R)
     np.testing.assert_allclose(X, np.linalg.solve(K.toarray(), R), rtol=1e-9, atol=1e-12)
 
 

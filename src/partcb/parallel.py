@@ -1,6 +1,6 @@
 """Executors for the independent per-subdomain work: serial, local processes, or Dask.
 
-`partcb.methods.partitioned.fixed_interface_modes` ships one small, picklable task per subdomain
+`partcb.methods.subdomains.fixed_interface_modes` ships one small, picklable task per subdomain
 (its sparse ``k_i^o`` and ``m_i^o`` blocks, the mode count, the solver name) through an
 executor's ``map`` and gets the eigenpairs back in subdomain order. `make_executor`
 gives the executor a user asked for:

@@ -31,30 +31,19 @@ from __future__ import annotations
 
 import functools
 import time
-import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..certify import Interior, ritz_bounds, ritz_residuals, sturm_check, sturm_shift
-from ..errors import FreeFreeError, IndefiniteError, ModelError, SingularMatrixError
+from ..errors import FreeFreeError, ModelError
 from ..linalg import (
-    Factor,
     check_semidefinite,
-    dense_modes,
     dense_one_thread,
-    eigen,
-    factor_with_mass_shift,
     factorize,
-    local_solver,
-    lowest_modes,
     mass_shift,
-    n_massive,
-    out_of_core,
     pencil_scale,
 )
 from ..model import StructuralModel, retained_dofs
@@ -66,6 +55,10 @@ from ..refine import (
     target_count,
 )
 from ..rom import Basis
+from .koo import factor_K_oo, solve_K_oo
+from .lanczos import krylov_start, lanczos_columns
+from .literal import literal_basis, literal_matrices
+from .subdomains import SubdomainModes, check_subdomain_modes, fixed_interface_modes, subdomain_eig
 
 __all__ = [
     "FreeFreeError",
@@ -77,206 +70,14 @@ __all__ = [
     "literal_basis",
 ]
 
-
-#: Most zero-energy modes of K_oo searched for (6 per floating piece); more means mechanisms.
-MAX_NULL = 64
-
-#: A mode of K_oo below this fraction of the mass shift ``alpha`` goes into the null space
-#: ``Z`` (solved by inertia relief). Not the rigid-mode rule (`partcb.linalg.is_rigid`):
-#: the shifted solve refines by ``alpha / (w + alpha)`` per step, so a mode far below the
-#: shift is one the refinement cannot resolve, whatever the spectrum's scale. (With the
-#: rigid-mode rule instead, a K_oo mode at 2.7e-11 of the scale left the 240-DOF solve
-#: for T stopped at relative residual 1.0.)
-NULL_SHIFT_RTOL = 1e-3
-
 #: A subdomain mode below this fraction of its spectrum's scale loads ``T`` by the
 #: floating limit direction ``M_i phi`` (parallel to ``K_i phi`` for an eigenvector):
 #: not the rigid-mode rule, but where ``K_i phi`` (size ``w2``) is mostly the round-off
 #: of the product (``eps * scale``), i.e. has lost more than half its digits.
 FLOATING_RTOL = 1e-8
 
-#: How error messages name a subdomain's interior block.
-SUB_NAME = "k_i^o (a subdomain's block of K)"
-
 #: Right-hand sides per block solve for T (PARDISO reaches its per-vector speed by ~32-64).
 SOLVE_BLOCK = 64
-
-
-@dataclass(frozen=True, eq=False)
-class SubdomainModes:
-    """Fixed-interface normal modes of one subdomain (Eq. 5).
-
-    Attributes
-    ----------
-    index : int
-        Subdomain number i.
-    o, s : ndarray of int
-        Global indices of its ordinary and retained DOF.
-    omega2 : ndarray, shape (n_iq,)
-        Eigenvalues ``lambda^o`` (ascending).
-    Phi : ndarray, shape (len(o), n_iq)
-        Mass-normalised eigenvectors ``Phi_i^o``.
-    """
-
-    index: int
-    o: np.ndarray
-    s: np.ndarray
-    omega2: np.ndarray
-    Phi: np.ndarray
-
-    @property
-    def n_q(self) -> int:
-        """Number of kept modes n_iq."""
-        return self.Phi.shape[1]
-
-
-def subdomain_eig(K_i: sp.spmatrix, M_i: sp.spmatrix, n_q: int, solver: str, shift: float):
-    """Lowest ``n_q`` fixed-interface modes ``(lambda^o, Phi_i^o)`` of one subdomain, Eq. (5).
-
-    A floating subdomain (singular ``k_i^o``) is solved with a negative mass shift.
-    Module-level so that process pools and Dask can ship it. Always in core and on a local
-    back end (`partcb.linalg.local_solver`): a distributed or out-of-core factor only pays
-    for the one big ``K_oo``, not for ARPACK's one-vector solves with small blocks.
-    """
-    solver = local_solver(solver)
-    with out_of_core(None):
-        # a floating subdomain (k_i^o singular although K_oo is not) takes the mass shift
-        shift = shift or "auto"
-        return lowest_modes(K_i, M_i, n_q, solver=solver, shift=shift, name=SUB_NAME)
-
-
-def fixed_interface_modes(
-    model: StructuralModel,
-    partition: Partition,
-    retained: np.ndarray,
-    n_modes: Sequence[int],
-    *,
-    solver: str = "auto",
-    shift: float = 0.0,
-    executor: Executor | None = None,
-) -> list[SubdomainModes]:
-    """Fixed-interface normal modes of every subdomain, Eq. (5).
-
-    Parameters
-    ----------
-    model : StructuralModel
-    partition : Partition
-    retained : ndarray of int
-        Retained DOF (clamped in every subdomain problem).
-    n_modes : sequence of int
-        n_iq for each subdomain.
-    solver : str
-        Factorization back end for the shift-invert eigen-solves.
-    shift : float
-        Spectral shift (negative for singular ``k_i^o``).
-    executor : concurrent.futures.Executor, optional
-        Runs the independent subdomain problems in parallel.
-
-    Returns
-    -------
-    list of SubdomainModes
-    """
-    n_modes = [int(n) for n in n_modes]
-    if len(n_modes) != partition.n_subdomains:
-        raise ModelError(
-            f"{len(n_modes)} mode counts given for {partition.n_subdomains} subdomains"
-        )
-    is_s = np.zeros(model.n_dof, dtype=bool)
-    is_s[retained] = True
-    jobs = []
-    for i, n_q in enumerate(n_modes):
-        d = partition.dofs(i)
-        o, s = d[~is_s[d]], d[is_s[d]]
-        cap = n_massive(model.M[o][:, o])  # a massless DOF has no finite mode
-        if n_q < 0 or n_q > cap:
-            raise ModelError(
-                f"subdomain {i} has {o.size} ordinary DOF ({cap} with mass); "
-                f"cannot keep {n_q} modes"
-            )
-        jobs.append((i, o, s, n_q))
-    args = [(model.K[o][:, o], model.M[o][:, o], n_q, solver, shift) for _, o, _, n_q in jobs]
-    if executor is None:
-        results = [subdomain_eig(*a) for a in args]
-    else:
-        results = list(executor.map(subdomain_eig, *zip(*args, strict=True)))
-    return [
-        SubdomainModes(i, o, s, w, V) for (i, o, s, _), (w, V) in zip(jobs, results, strict=True)
-    ]
-
-
-def _factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
-    """Factor ``K_oo``; detect singularity (rigid-body motion left free by the retained DOF).
-
-    Returns ``(factor, Z, shift)`` where ``Z`` is an ``M_oo``-orthonormal basis of the
-    null space of ``K_oo`` (empty if it is non-singular) and ``factor`` is of
-    ``K_oo - shift M_oo``.
-    """
-    try:
-        # singular (free-free) K_oo is positive definite once shifted; indefinite is not
-        F, shift = factor_with_mass_shift(K_oo, M_oo, solver=solver, name="K_oo", probe=True)
-    except SingularMatrixError:
-        raise IndefiniteError(
-            "K is not positive semi-definite: K_oo (K without the retained DOF) stays "
-            f"singular or indefinite after a mass shift alpha = {mass_shift(K_oo, M_oo):.3g}; "
-            "a stiffness matrix has no negative eigenvalue: check the element stiffnesses, "
-            "their signs and the constraints"
-        ) from None
-    if shift == 0.0:
-        return F, np.zeros((K_oo.shape[0], 0)), 0.0
-    if free_free == "error":
-        raise FreeFreeError(
-            "K_oo (K without the retained DOF) is singular: the retained DOF do not restrain "
-            "every rigid-body motion (a free-free structure). Use free_free='auto' "
-            "for a mass-shifted factorization with rigid-body modes kept."
-        )
-    # 6 rigid-body modes per free piece: retained DOF that cut the structure into several
-    # floating pieces leave more, so ask for more modes until a non-null one shows up
-    n = K_oo.shape[0]
-    k = min(7, n - 1)
-    while True:
-        w, V = lowest_modes(K_oo, M_oo, k, factor=F, shift=shift)
-        null = np.abs(w) < NULL_SHIFT_RTOL * -shift
-        if not null.all() or k >= n - 1:
-            break
-        if k >= MAX_NULL:  # asking for more would end in a dense solve of all of K_oo
-            raise FreeFreeError(
-                f"K_oo has more than {MAX_NULL} zero-energy modes: the model has "
-                "mechanisms (unrestrained DOF), not only rigid-body motion"
-            )
-        k = min(2 * k, n - 1, MAX_NULL + 1)
-    Z = V[:, null]
-    return F, Z, shift
-
-
-def _solve_K_oo(F: Factor, K_oo, M_oo, Z: np.ndarray, shift: float, R: np.ndarray) -> np.ndarray:
-    """``K_oo^-1 R``; for singular ``K_oo`` the M-orthogonal pseudo-solution of ``P R``.
-
-    With a null space ``Z`` the right-hand side is made consistent by inertia relief
-    (``P = I - M Z Z'``) and solved by iterative refinement on the shifted factor.
-    """
-    if Z.shape[1] == 0 and shift == 0.0:
-        return F.solve(R)
-    R = R - M_oo @ (Z @ (Z.T @ R))
-    X = np.zeros_like(R)
-    nrm = np.linalg.norm(R, axis=0)
-    nrm[nrm == 0] = 1.0
-    prev = np.inf
-    for _ in range(100):
-        res = R - K_oo @ X
-        err = float(np.max(np.linalg.norm(res, axis=0) / nrm))
-        # stop at 1e-13 or where round-off stalls the refinement (K_oo Z is only ~0)
-        if err < 1e-13 or (err > 0.5 * prev and err < 1e-8):
-            break
-        prev = err
-        X += F.solve(res)
-        X -= Z @ (Z.T @ (M_oo @ X))
-    else:
-        warnings.warn(
-            f"shifted solve for T stopped at relative residual {err:.1e}",
-            RuntimeWarning,
-            stacklevel=3,
-        )
-    return X
 
 
 def partitioned_basis(
@@ -395,20 +196,20 @@ def partitioned_basis(
     M_oo = model.M[o][:, o]
 
     t0 = time.perf_counter()
-    F, Z, shift = _factor_K_oo(K_oo, M_oo, solver, free_free)
+    F, Z, shift = factor_K_oo(K_oo, M_oo, solver, free_free)
     times["factor_K_oo"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     if start in ("krylov", "lanczos"):
         if start == "lanczos" and (Z.shape[1] or shift != 0.0):
             start = "krylov"  # the projections of a free-free build are the Krylov path's
-        subs = _krylov_start(partition, is_s, n_modes, tol, n_target, start)
+        subs = krylov_start(partition, is_s, n_modes, tol, n_target, start)
     elif subdomain_modes is None:
         subs = fixed_interface_modes(
             model, partition, retained, n_modes, solver=solver, shift=shift, executor=executor
         )
     else:
-        subs = _check_subdomain_modes(subdomain_modes, partition, is_s, n_modes)
+        subs = check_subdomain_modes(subdomain_modes, partition, is_s, n_modes)
     times["subdomain_modes"] = time.perf_counter() - t0
 
     n_r = sum(sm.n_q + sm.s.size for sm in subs)
@@ -457,7 +258,7 @@ def partitioned_basis(
     for j in range(0, todo.size, SOLVE_BLOCK):
         # T has the null-space columns after n_r
         J = todo[j : j + SOLVE_BLOCK]
-        T[o, J[0] : J[-1] + 1] = _solve_K_oo(F, K_oo, M_oo, Z, shift, R[:, J[0] : J[-1] + 1])
+        T[o, J[0] : J[-1] + 1] = solve_K_oo(F, K_oo, M_oo, Z, shift, R[:, J[0] : J[-1] + 1])
     times["solve_T"] = time.perf_counter() - t0
     del R
     T[s_dofs, s_cols] = 1.0
@@ -494,7 +295,7 @@ def partitioned_basis(
         if start == "lanczos":
             t1 = time.perf_counter()
             q = np.flatnonzero(is_q)
-            T[np.ix_(o, q)] = _lanczos_columns(model, interior, q.size, psi_cols, T, tol, solver)
+            T[np.ix_(o, q)] = lanczos_columns(model, interior, q.size, psi_cols, T, tol, solver)
             times["lanczos"] = time.perf_counter() - t1
         if cutoff_omega2 is None and start == "modes":
             tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
@@ -515,7 +316,7 @@ def partitioned_basis(
                     np.flatnonzero(is_q),
                     np.flatnonzero(~is_q),
                     interior,
-                    lambda R: _solve_K_oo(F, K_oo, M_oo, Z, shift, R),
+                    lambda R: solve_K_oo(F, K_oo, M_oo, Z, shift, R),
                     tol=tol,
                     n_target=n_target,
                     cutoff=cutoff_omega2,
@@ -627,277 +428,3 @@ def _lanczos_certificate(
         return None, None
     ok = bound[:n] <= tol
     return (w, T, Phi, b), RefineResult(T, 0, [worst], bound, n, ok, n_q)
-
-
-#: Seed of the Krylov start block (deterministic bases).
-KRYLOV_SEED = 0
-
-
-def _krylov_start(
-    partition: Partition, is_s: np.ndarray, n_modes: Sequence[int], tol, n_target, start: str
-) -> list[SubdomainModes]:
-    """The one subdomain's start block ``G`` (in ``Phi``) for ``start="krylov"``."""
-    if partition.n_subdomains != 1:
-        raise ModelError(f"start={start!r} needs one subdomain (the whole model)")
-    if not tol or not n_target:
-        raise ModelError(f"start={start!r} needs a tolerance and a number of target modes")
-    d = partition.dofs(0)
-    o, s = d[~is_s[d]], d[is_s[d]]
-    n_q = int(n_modes[0])
-    if not 0 < n_q <= o.size:
-        raise ModelError(f"start={start!r}: cannot start {n_q} columns on {o.size} DOF")
-    if start == "lanczos":  # no start block: `_lanczos_columns` fills the columns
-        return [SubdomainModes(0, o, s, np.zeros(0), np.zeros((o.size, n_q)))]
-    G = np.random.default_rng(KRYLOV_SEED).standard_normal((o.size, n_q))
-    return [SubdomainModes(0, o, s, np.zeros(0), G)]
-
-
-#: ARPACK's tolerance on the default path: ``LANCZOS_TOL_FACTOR * sqrt(tol)``. The
-#: certified eigenvalue error is quadratic in the residual (Kato-Temple), so a residual
-#: of sqrt(tol) / 100 relative to the eigenvalue leaves a wide margin; ARPACK's default
-#: (machine precision) took 13-17% more solves at 24 and 210 modes of the 1e4 lattice.
-LANCZOS_TOL_FACTOR = 1e-2
-
-
-def _lanczos_columns(
-    model: StructuralModel,
-    interior: Interior,
-    n_q: int,
-    psi_cols: np.ndarray,
-    T: np.ndarray,
-    tol: float,
-    solver: str = "auto",
-) -> np.ndarray:
-    """Modal columns of ``start="lanczos"``: the lowest ``n_q`` modes less their ``Psi`` part.
-
-    ARPACK's shift-invert Lanczos on ``(K, M)`` at ``sigma = 0`` (the certificate's mass
-    shift where K is singular) with ``OPinv = K^-1``
-    through the ``K_oo`` factor (`Interior.solve`: no factor of K), a fixed start vector,
-    a tolerance of ``LANCZOS_TOL_FACTOR * sqrt(tol)``. Each mode ``x`` enters as
-    ``x_o - Psi_o x_s``, which vanishes on the retained DOF: ``span(T)`` holds the modes.
-    """
-    import scipy.sparse.linalg as spla
-
-    N = interior.n
-
-    def op(y):
-        return interior.solve(y, interior_block=False)[0]
-
-    v0 = np.ones(N) / np.sqrt(N)  # deterministic, as `lowest_modes`
-    OPinv = spla.LinearOperator((N, N), matvec=op, dtype=float)
-    # sigma: the certificate's shift (the mass shift of a singular K), whose inverse
-    # `Interior.solve` applies
-    sig = interior.shift
-    if N <= eigen.DENSE_EIG_MAX or n_q >= N - 1:  # small: ARPACK cannot, dense is exact
-        X = dense_modes(model.K.toarray(), model.M.toarray(), n_q, name="K")[1]
-    else:
-        a_tol = LANCZOS_TOL_FACTOR * np.sqrt(tol)
-        X = None
-        n_sl = slices(n_q) if sig == 0.0 else 1
-        if n_sl > 1:
-            X = _sliced_modes(model, OPinv, n_q, a_tol, n_sl, v0, solver)
-        if X is None and n_q >= BLOCK_EIG_MIN:
-            X = _block_modes(interior, model.M, n_q, a_tol)
-        if X is None:  # one run (or the slices could not prove their count)
-            with dense_one_thread():
-                w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv,
-                                  v0=v0, tol=a_tol)  # fmt: skip
-            X = X[:, np.argsort(w)]
-    o, s = interior.o, interior.s
-    Q = X[o] - T[np.ix_(o, psi_cols)] @ X[s] if s.size else X[o]
-    return Q / np.linalg.norm(Q, axis=0)
-
-
-#: Modal columns from which the Lanczos start solves by blocks (`_block_modes`) instead
-#: of ARPACK. ARPACK reorthogonalises with one vector at a time (memory-bound) and solves
-#: one right-hand side per step; the block method solves 32 at once (16 ms a column
-#: against 36 ms alone on the 1e5 lattice) and orthogonalises by matrix products. It
-#: solves 2-3x as many columns, so it pays only for many modes: 1e5 lattice, 200 modes,
-#: 33 s of CPU against 59 s for ARPACK (864 against 503 columns); 20 modes, 7.4 s
-#: against 6.8 s (240 against 86 columns), `benchmarks/blockeig.py`.
-BLOCK_EIG_MIN = 50
-
-
-def _block_modes(interior: Interior, M, n_q: int, a_tol: float) -> np.ndarray | None:
-    """The lowest ``n_q`` modes by `partcb.linalg.blockeig.block_eigsh`, or None.
-
-    The block solve is `Interior.solve` (the ``K_oo`` factor and the Guyan system on the
-    retained DOF, at the certificate's shift); None if the restarts run out (ARPACK then
-    takes over) or if the space is too small for the block basis.
-    """
-    from ..linalg.blockeig import BlockEigNoConvergence, block_eigsh, fits
-
-    if not fits(interior.n, n_q):
-        return None
-
-    def solve(Y):
-        return interior.solve(Y, interior_block=False)[0]
-
-    try:
-        with dense_one_thread():
-            r = block_eigsh(solve, M, n_q, sigma=interior.shift, tol=a_tol)
-    except BlockEigNoConvergence:
-        return None
-    return r.X
-
-
-#: Modes per spectrum slice of the Lanczos start (`slices`); below twice this, one run.
-#: Off by default: at 1e4 DOF and 500 modes four slices of 150 took 75.8 s against
-#: 70.0 s for one run (same benchmark, shared machine) and 8% more memory.
-SLICE_MODES = 10**9
-
-
-def slices(n_q: int) -> int:
-    """Spectrum slices for ``n_q`` modes: one per `SLICE_MODES` (one run below 2x that).
-
-    ARPACK's work for k modes grows like k^2 (it reorthogonalises ~2k Lanczos vectors,
-    memory-bound); s slices of k/s modes each cost one more LDL' factorization apiece.
-    """
-    return 1 if n_q < 2 * SLICE_MODES else int(np.ceil(n_q / SLICE_MODES))
-
-
-def _sliced_modes(model, OPinv0, n_q: int, a_tol: float, n_sl: int, v0, solver: str):
-    """The lowest ``n_q`` modes by spectrum slicing, every slice's count proved, or None.
-
-    The first slice is the lowest ``m = n_q / n_sl + 10`` modes at ``sigma = 0`` (the
-    ``K_oo`` factor's ``K^-1``). Each next shift is placed by a power-law fit of the
-    eigenvalues found, ``K - sigma M`` is factored (LDL', whose inertia counts the exact
-    modes below sigma, Sylvester) and ARPACK finds the ``m`` modes nearest it. A slice
-    whose new modes below sigma fall short of the count (a copy of a multiple eigenvalue
-    that Lanczos missed, or a gap between slices) is searched again with the modes found
-    deflated; if the count still fails, None (the caller runs one Lanczos instead).
-    """
-    import scipy.sparse.linalg as spla
-
-    K, M = model.K, model.M
-    N = K.shape[0]
-    m = int(np.ceil(n_q / n_sl)) + 10
-    w, X = spla.eigsh(K, k=m, M=M, sigma=0.0, OPinv=OPinv0, v0=v0, tol=a_tol)
-    order = np.argsort(w)
-    W, V = [w[order]], [X[:, order]]
-    count = m  # the lowest m, all of them (K - 0 M is positive definite)
-    while count < n_q:
-        found = np.concatenate(W)
-        i = np.arange(1, found.size + 1)
-        h = found.size // 2
-        beta, log_a = np.polyfit(np.log(i[h:]), np.log(found[h:]), 1)
-        # a third of the slice below its shift: the density grows with the frequency, so
-        # the m nearest modes reach less far below sigma than above
-        sigma = float(np.exp(log_a) * (count + m / 3) ** beta)
-        try:
-            G = factorize(sp.csr_matrix(K - sigma * M), solver=solver, name="K - sigma M",
-                          definite=False)  # fmt: skip
-        except SingularMatrixError:
-            return None  # sigma on an eigenvalue
-        n_below = G.stats.get("n_neg")
-        if n_below is None:
-            return None  # no inertia from this back end: nothing proves the count
-        top = float(found[-1])
-        w, X = spla.eigsh(K, k=m, M=M, sigma=sigma, OPinv=G.linear_operator(), v0=v0,
-                          tol=a_tol)  # fmt: skip
-        new = w > top * (1 + 1e-9)
-        W_new, V_new = w[new], X[:, new]
-        missing = n_below - count - int(np.sum(W_new < sigma))
-        if 0 < missing <= m // 2:
-            # search again with every mode found so far deflated (M-orthogonal projection)
-            Y = np.hstack([*V, V_new])
-            MY = M @ Y
-
-            def op(y, G=G, Y=Y, MY=MY):
-                z = G.solve(y - MY @ (Y.T @ y))
-                return z - Y @ (MY.T @ z)
-
-            P = spla.LinearOperator((N, N), matvec=op, dtype=float)
-            w2, X2 = spla.eigsh(K, k=missing + 2, M=M, sigma=sigma, OPinv=P, v0=v0,
-                                tol=a_tol)  # fmt: skip
-            keep = (w2 > top * (1 + 1e-9)) & (w2 < sigma)
-            W_new = np.concatenate([W_new, w2[keep]])
-            V_new = np.hstack([V_new, X2[:, keep]])
-            missing = n_below - count - int(np.sum(W_new < sigma))
-        del G
-        if missing != 0:
-            return None
-        order = np.argsort(W_new)
-        W.append(W_new[order])
-        V.append(V_new[:, order])
-        count = n_below + int(np.sum(W_new >= sigma))
-    w = np.concatenate(W)
-    X = np.hstack(V)
-    order = np.argsort(w)[:n_q]
-    return X[:, order]
-
-
-def _check_subdomain_modes(
-    subdomain_modes: Sequence[SubdomainModes],
-    partition: Partition,
-    is_s: np.ndarray,
-    n_modes: Sequence[int] | None,
-) -> list[SubdomainModes]:
-    """Check precomputed fixed-interface modes against the partition and retained set."""
-    subs = list(subdomain_modes)
-    if len(subs) != partition.n_subdomains:
-        raise ModelError(
-            f"{len(subs)} sets of subdomain modes given for {partition.n_subdomains} subdomains"
-        )
-    for i, sm in enumerate(subs):
-        d = partition.dofs(i)
-        if not (np.array_equal(sm.o, d[~is_s[d]]) and np.array_equal(sm.s, d[is_s[d]])):
-            raise ModelError(f"the precomputed modes of subdomain {i} are for other DOF sets")
-    if n_modes is not None and [int(n) for n in n_modes] != [sm.n_q for sm in subs]:
-        raise ModelError("n_modes does not match the precomputed subdomain modes")
-    return subs
-
-
-def literal_matrices(
-    model: StructuralModel,
-    partition: Partition,
-    retained: np.ndarray,
-    subs: Sequence[SubdomainModes],
-) -> dict[str, np.ndarray]:
-    """Dense ``Psi~``, ``T~``, ``Kd``, ``Km`` of Eq. (9)-(11), in global DOF order.
-
-    For small models only: this is the literal construction the theorem path is
-    tested against.
-
-    Returns
-    -------
-    dict
-        ``Psi``, ``Ttilde``, ``Kd``, ``Km`` (dense arrays).
-    """
-    N = model.n_dof
-    K = model.K.toarray()
-    is_s = np.zeros(N, dtype=bool)
-    is_s[retained] = True
-    Psi = np.zeros((N, N))
-    n_r = sum(sm.n_q + sm.s.size for sm in subs)
-    Tt = np.zeros((N, n_r))
-    Kd = np.zeros((N, N))
-    Km = np.zeros((N, N))
-    o_all = np.flatnonzero(~is_s)
-    Km[np.ix_(o_all, o_all)] = K[np.ix_(o_all, o_all)]
-    c = 0
-    for sm in subs:
-        o, s = sm.o, sm.s
-        k_o = K[np.ix_(o, o)]
-        others = np.setdiff1d(np.arange(N), np.concatenate([o, s]))
-        Psi[np.ix_(o, others)] = -np.linalg.solve(k_o, K[np.ix_(o, others)])  # Eq. 4
-        Tt[o, c : c + sm.n_q] = sm.Phi
-        c += sm.n_q
-        Tt[np.ix_(o, np.arange(c, c + s.size))] = -np.linalg.solve(k_o, K[np.ix_(o, s)])
-        Tt[s, np.arange(c, c + s.size)] = 1.0
-        c += s.size
-        Kd[np.ix_(o, o)] = k_o
-        Kd[np.ix_(s, s)] = K[np.ix_(s, s)]
-        Km[np.ix_(s, s)] = K[np.ix_(s, s)]
-    return {"Psi": Psi, "Ttilde": Tt, "Kd": Kd, "Km": Km}
-
-
-def literal_basis(
-    model: StructuralModel,
-    partition: Partition,
-    retained: np.ndarray,
-    subs: Sequence[SubdomainModes],
-) -> np.ndarray:
-    """``T = (I - Psi~)^-1 T~`` by a direct dense solve of Eq. (9) (small models only)."""
-    L = literal_matrices(model, partition, retained, subs)
-    return np.linalg.solve(np.eye(model.n_dof) - L["Psi"], L["Ttilde"])

@@ -205,7 +205,7 @@ def choose_defaults(
     n_target = int(n_target)
     n_massive = int(np.count_nonzero(model.M.diagonal() > 0)) - len(retained)
     n_q = min(n_target + guard_columns(n_target), max(n_massive, 1))
-    from .partitioned import slices
+    from .lanczos import slices
 
     n_sl = slices(n_q) if DEFAULT_START == "lanczos" else 1
     how = (
