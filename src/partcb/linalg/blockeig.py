@@ -141,7 +141,8 @@ def block_eigsh(
     V = np.empty((N, m_max + b), order="F")
     H = np.zeros((m_max + b, m_max + b))
     V[:, :b], _, MV = _m_orthonormalise(rng.standard_normal((N, b)), M, V[:, :0], rng)
-    calls = columns = restarts = 0
+    calls = columns = restarts = since = 0
+    every = 1 + k // (4 * b)
     j = 0  # the block V[:, j:j+b] is the one expanded next
     while True:
         W = np.asfortranarray(solve(MV))
@@ -156,15 +157,22 @@ def block_eigsh(
         W, R, MV = _m_orthonormalise(W, M, Vm, rng)
         H[:m, j:m] = h
         H[j:m, :m] = h.T
-        theta, S = sla.eigh(H[:m, :m], check_finite=False)
-        theta, S = theta[::-1], S[:, ::-1]  # largest first: the wanted end
+        full = m + b > m_max
+        since += 1
+        if not full and (m < k + b or since < every):
+            # the projected eigen-solve is the dense cost that grows with m: convergence
+            # is checked every `every` blocks, and always before a restart
+            _extend(V, H, W, R, j, m, b)
+            j = m
+            continue
+        since = 0
+        p = _kept(k, m, b) if full else k
+        theta, S = _top_pairs(H[:m, :m], p)
         res = np.linalg.norm(R @ S[j:m, :], axis=0) / np.abs(theta)
         if np.all(res[:k] <= tol):
             break
-        if m + b <= m_max:
-            V[:, m : m + b] = W
-            H[m : m + b, j:m] = R
-            H[j:m, m : m + b] = R.T
+        if not full:
+            _extend(V, H, W, R, j, m, b)
             j = m
             continue
         if restarts == max_restarts:
@@ -174,7 +182,6 @@ def block_eigsh(
                 _result(theta[:k], Vm @ S[:, :k], res[:k], sigma, calls, columns, restarts),
             )
         # thick restart: the Ritz vectors of the p largest theta, then the next block
-        p = _kept(k, m, b, int(np.sum(res[:k] <= tol)))
         V[:, :p] = Vm @ S[:, :p]
         V[:, p : p + b] = W
         C = R @ S[j:m, :p]
@@ -200,9 +207,23 @@ def fits(N: int, k: int, block: int | None = None, max_dim: int | None = None) -
     return 0 < k and m_max + b <= N
 
 
-def _kept(k: int, m: int, b: int, n_conv: int) -> int:
+def _kept(k: int, m: int, b: int) -> int:
     """Ritz vectors kept at a restart: the ``k`` wanted, half the rest, one block free."""
     return int(min(m - b, k + max(b, (m - k) // 2)))
+
+
+def _extend(V, H, W, R, j, m, b) -> None:
+    """Append the next block ``W`` to the basis and its coupling ``R`` to ``H``."""
+    V[:, m : m + b] = W
+    H[m : m + b, j:m] = R
+    H[j:m, m : m + b] = R.T
+
+
+def _top_pairs(H: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``p`` largest eigenpairs of the projected matrix, largest first."""
+    # all of them by divide and conquer: faster than a subset by MRRR (`evr`) here
+    theta, S = sla.eigh(H, check_finite=False)
+    return theta[: -p - 1 : -1], S[:, : -p - 1 : -1]
 
 
 def _result(theta, X, res, sigma, calls, columns, restarts) -> BlockEigResult:
