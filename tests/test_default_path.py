@@ -23,6 +23,18 @@ def lattice():
     return m, w
 
 
+def _spy(monkeypatch, module, name):
+    """Replace ``module.name`` by a wrapper; returns the list of what each call returned."""
+    used, orig = [], getattr(module, name)
+
+    def spy(*a, **k):
+        used.append(orig(*a, **k))
+        return used[-1]
+
+    monkeypatch.setattr(module, name, spy)
+    return used
+
+
 def _static_at_retained(model, T, K_red, ret):
     # unit loads at the retained DOF: the ROM's response there against the full solve
     F = np.zeros((model.n_dof, ret.size))
@@ -180,14 +192,7 @@ def test_lanczos_slices_prove_their_count(monkeypatch):
     w, _ = dense_modes(m.K.toarray(), m.M.toarray())
     ret = np.array([12, 40, 41, 97])
     monkeypatch.setattr(pm, "SLICE_MODES", 12)
-    used = []
-    orig = pm.sliced_modes
-
-    def spy(*a, **k):
-        used.append(orig(*a, **k))
-        return used[-1]
-
-    monkeypatch.setattr(pm, "sliced_modes", spy)
+    used = _spy(monkeypatch, pm, "sliced_modes")
     part = metis_partition(m, 1)
     rom = reduce(m, partition=part, retained=ret, n_modes=[34], tol=1e-8, n_target=30,
                  start="lanczos")  # fmt: skip
@@ -211,14 +216,7 @@ def test_block_lanczos_start_finds_the_lowest_modes(monkeypatch, free):
         m, ret, n_rigid = partcb.lattice_truss(20, 4, 4), np.array([12, 40, 41, 97]), 0
     w, _ = dense_modes(m.K.toarray(), m.M.toarray())
     monkeypatch.setattr(pm, "BLOCK_EIG_MIN", 8)
-    used = []
-    orig = pm.block_modes
-
-    def spy(*a, **k):
-        used.append(orig(*a, **k))
-        return used[-1]
-
-    monkeypatch.setattr(pm, "block_modes", spy)
+    used = _spy(monkeypatch, pm, "block_modes")
     part = metis_partition(m, 1)
     rom = reduce(m, partition=part, retained=ret, n_modes=[24], tol=1e-8, n_target=20,
                  start="lanczos")  # fmt: skip
