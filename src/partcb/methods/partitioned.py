@@ -212,41 +212,8 @@ def partitioned_basis(
         subs = check_subdomain_modes(subdomain_modes, partition, is_s, n_modes)
     times["subdomain_modes"] = time.perf_counter() - t0
 
-    n_r = sum(sm.n_q + sm.s.size for sm in subs)
-    R = np.zeros((o.size, n_r), order="F")  # column blocks of R go to the solver uncopied
-    s_cols, s_dofs = [], []
-    keep = np.ones(n_r, dtype=bool)
-    c = 0
-    for sm in subs:
-        if sm.n_q:
-            if start in ("krylov", "lanczos"):  # one inverse iteration of M_oo G
-                if start == "krylov":
-                    R[:, c : c + sm.n_q] = M_oo @ sm.Phi
-                c += sm.n_q + sm.s.size
-                s_cols.extend(range(c - sm.s.size, c))
-                s_dofs.extend(sm.s)
-                continue
-            K_i, M_i = model.K[sm.o][:, sm.o], model.M[sm.o][:, sm.o]
-            R_i = K_i @ sm.Phi
-            rigid = sm.omega2 <= FLOATING_RTOL * pencil_scale(K_i, M_i)
-            if rigid.any():  # floating subdomain: the limit direction (see Notes)
-                R_i[:, rigid] = M_i @ sm.Phi[:, rigid]
-                if Z.shape[1]:
-                    Rr = R_i[:, rigid]
-                    g = np.zeros((o.size, Rr.shape[1]))
-                    g[pos_o[sm.o]] = Rr
-                    left = np.linalg.norm(g - M_oo @ (Z @ (Z.T @ g)), axis=0)
-                    dead = left <= 1e-8 * np.linalg.norm(Rr, axis=0)
-                    keep[c + np.flatnonzero(rigid)[dead]] = False
-                    R_i[:, np.flatnonzero(rigid)[dead]] = 0.0
-            R[pos_o[sm.o], c : c + sm.n_q] = R_i
-        c += sm.n_q
-        s_cols.extend(range(c, c + sm.s.size))
-        s_dofs.extend(sm.s)
-        c += sm.s.size
-    s_cols, s_dofs = np.asarray(s_cols, int), np.asarray(s_dofs, int)
-    if s_dofs.size:
-        R[:, s_cols] = -(K_o[:, s_dofs]).toarray()
+    R, s_cols, s_dofs, keep = _load_columns(model, subs, o, pos_o, K_o, M_oo, Z, start)
+    n_r = R.shape[1]
     del K_o
 
     t0 = time.perf_counter()
@@ -357,6 +324,53 @@ def partitioned_basis(
     if refined is not None:
         info["refine"] = {"tol": float(tol), **refined.to_dict()}
     return Basis(T, retained, info, certifier=certifier)
+
+
+def _load_columns(model, subs, o, pos_o, K_o, M_oo, Z, start):
+    """The right-hand sides of the solve for T, Eq. (13): ``R = [E_i k_i^o Phi_i, -K[o, s_i]]``.
+
+    Returns ``(R, s_cols, s_dofs, keep)``: ``R`` (len(o) x N_r, Fortran order), the
+    columns of the retained DOF and those DOF, and the modal columns kept (a floating
+    subdomain's rigid mode already in the null space ``Z`` is dropped, see
+    `partitioned_basis`). The Lanczos start leaves its modal columns empty, the Krylov
+    start fills them with ``M_oo G``.
+    """
+    n_r = sum(sm.n_q + sm.s.size for sm in subs)
+    R = np.zeros((o.size, n_r), order="F")  # column blocks of R go to the solver uncopied
+    s_cols, s_dofs = [], []
+    keep = np.ones(n_r, dtype=bool)
+    c = 0
+    for sm in subs:
+        if sm.n_q:
+            if start in ("krylov", "lanczos"):  # one inverse iteration of M_oo G
+                if start == "krylov":
+                    R[:, c : c + sm.n_q] = M_oo @ sm.Phi
+                c += sm.n_q + sm.s.size
+                s_cols.extend(range(c - sm.s.size, c))
+                s_dofs.extend(sm.s)
+                continue
+            K_i, M_i = model.K[sm.o][:, sm.o], model.M[sm.o][:, sm.o]
+            R_i = K_i @ sm.Phi
+            rigid = sm.omega2 <= FLOATING_RTOL * pencil_scale(K_i, M_i)
+            if rigid.any():  # floating subdomain: the limit direction (see Notes)
+                R_i[:, rigid] = M_i @ sm.Phi[:, rigid]
+                if Z.shape[1]:
+                    Rr = R_i[:, rigid]
+                    g = np.zeros((o.size, Rr.shape[1]))
+                    g[pos_o[sm.o]] = Rr
+                    left = np.linalg.norm(g - M_oo @ (Z @ (Z.T @ g)), axis=0)
+                    dead = left <= 1e-8 * np.linalg.norm(Rr, axis=0)
+                    keep[c + np.flatnonzero(rigid)[dead]] = False
+                    R_i[:, np.flatnonzero(rigid)[dead]] = 0.0
+            R[pos_o[sm.o], c : c + sm.n_q] = R_i
+        c += sm.n_q
+        s_cols.extend(range(c, c + sm.s.size))
+        s_dofs.extend(sm.s)
+        c += sm.s.size
+    s_cols, s_dofs = np.asarray(s_cols, int), np.asarray(s_dofs, int)
+    if s_dofs.size:
+        R[:, s_cols] = -(K_o[:, s_dofs]).toarray()
+    return R, s_cols, s_dofs, keep
 
 
 def _certify(
