@@ -205,12 +205,12 @@ def choose_defaults(
     n_target = int(n_target)
     n_massive = int(np.count_nonzero(model.M.diagonal() > 0)) - len(retained)
     n_q = min(n_target + guard_columns(n_target), max(n_massive, 1))
-    from .lanczos import slices
+    from .lanczos import BLOCK_EIG_MIN, slices
 
     n_sl = slices(n_q) if DEFAULT_START == "lanczos" else 1
+    lanczos = "block shift-invert Lanczos" if n_q >= BLOCK_EIG_MIN else "shift-invert Lanczos"
     how = (
-        "the lowest modes of the full pencil by shift-invert Lanczos with K^-1 through the "
-        "K_oo factor"
+        f"the lowest modes of the full pencil by {lanczos} with K^-1 through the K_oo factor"
         + (
             f", in {n_sl} spectrum slices (one LDL' factor and inertia count each)"
             if n_sl > 1
