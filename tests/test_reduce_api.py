@@ -81,7 +81,7 @@ def test_budget_options_are_checked(truss_files):
     model, part, _ = truss_files
     with pytest.raises(partcb.ModelError, match="not both"):
         partcb.reduce(model, partition=part, n_modes=10, fmax_hz=3.0)
-    with pytest.raises(partcb.ModelError, match="go with fmax_hz"):
+    with pytest.raises(partcb.ModelError, match="max_modes goes with fmax_hz"):
         partcb.reduce(model, partition=part, n_modes=10, max_modes=5)
     with pytest.raises(
         partcb.ModelError, match="unknown reduction method 'nope'; known: partitioned"

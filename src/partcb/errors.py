@@ -2,15 +2,29 @@
 
 The CLI turns any `PartcbError` into one line and exit status 2, so everything a user
 can fix (a bad file, a bad option, a missing optional package) derives from it.
+
+An error or warning about an option names it by a field in its message, ``{tol}``
+(the option) or ``{free_free='auto'}`` (the option set to a value), always written with
+`option`. ``str(error)`` spells the fields as Python (``tol``, ``free_free='auto'``);
+`PartcbError.render` spells them as a caller's interface does (the CLI: ``--tol``,
+``--free-free``), so the same error reads right from Python and from the command line
+without rewriting its text. ``error.param`` is the option the error concerns.
 """
 
 from __future__ import annotations
 
 import importlib
+import re
+from collections.abc import Callable
 from types import ModuleType
 
 __all__ = [
+    "option",
+    "render",
+    "python_spelling",
+    "Spelling",
     "PartcbError",
+    "PartcbWarning",
     "ModelError",
     "ModelFileError",
     "MissingExtraError",
@@ -23,8 +37,103 @@ __all__ = [
 ]
 
 
-class PartcbError(Exception):
-    """Base class of all errors partcb raises on purpose."""
+#: ``spell(name, value)`` -> how an interface writes option ``name`` (``value`` None) or
+#: ``name`` set to ``value`` (its Python literal, e.g. ``"'auto'"``); None: as Python.
+Spelling = Callable[[str, "str | None"], "str | None"]
+
+# {name}, {name=value} or {name|python}: an option field of a message (`option`)
+_FIELD = re.compile(r"\{([A-Za-z_]\w*)(?:=([^{}|]*))?(?:\|([^{}]*))?\}")
+
+
+def option(
+    name: str, value: object = None, *, metavar: str | None = None, python: str | None = None
+) -> str:
+    """The message field of option ``name`` (set to ``value`` if given).
+
+    ``metavar`` stands for a value to be given (``n_target=N``, ``--target-modes N``).
+    ``python`` is what Python readers are told instead of the name (a function that
+    takes the option's place there, ``load_model`` for the CLI's ``--model``).
+
+    Examples
+    --------
+    >>> option("tol"), option("free_free", "auto"), option("model", python="load_model")
+    ('{tol}', "{free_free='auto'}", '{model|load_model}')
+    >>> render(f"say how many: {option('n_target', metavar='N')}")
+    'say how many: n_target=N'
+    >>> render(f"raise {option('symmetry_rtol')}")
+    'raise symmetry_rtol'
+    """
+    if not name.isidentifier():
+        raise ValueError(f"an option field names a parameter, got {name!r}")
+    text = name if value is None else f"{name}={value!r}"
+    if metavar is not None:
+        text = f"{name}={metavar}"
+    if python is not None:
+        text += f"|{python}"
+    return "{" + text + "}"
+
+
+def python_spelling(name: str, value: str | None, python: str | None = None) -> str:
+    """The Python spelling of an option field: ``tol``, ``free_free='auto'``."""
+    if python is not None:
+        return python
+    return name if value is None else f"{name}={value}"
+
+
+def render(template: str, spell: Spelling | None = None) -> str:
+    """``template`` with its option fields spelled by ``spell`` (default: as Python).
+
+    ``spell(name, value)`` returns None for an option its interface does not have: that
+    field keeps its Python spelling.
+    """
+
+    def field(m: re.Match) -> str:
+        text = spell(m[1], m[2]) if spell is not None else None
+        return python_spelling(m[1], m[2], m[3]) if text is None else text
+
+    return _FIELD.sub(field, template)
+
+
+class _Phrased:
+    """A message whose option fields (`option`) are spelled when it is shown."""
+
+    def __init__(self, message: object = "", *args, param: str | None = None) -> None:
+        self.template = str(message)
+        #: The Python name of the option the message concerns (None: no option).
+        self.param = param
+        super().__init__(render(self.template), *args)
+
+    def render(self, spell: Spelling | None = None) -> str:
+        """The message with its options spelled by ``spell`` (default: as Python)."""
+        return render(self.template, spell)
+
+    def within(self, context: str):
+        """The same error (type, option, fields), its message after ``context: ``."""
+        return type(self)(f"{context}: {self.template}", *self.args[1:], param=self.param)
+
+    def __reduce__(self):
+        # pickled from a worker process: the fields and the option survive
+        return (_rebuild, (type(self), self.template, self.args[1:], self.param))
+
+
+def _rebuild(cls: type, template: str, args: tuple, param: str | None):
+    return cls(template, *args, param=param)
+
+
+class PartcbError(_Phrased, Exception):
+    """Base class of all errors partcb raises on purpose.
+
+    Parameters
+    ----------
+    message : str
+        The message; options in it are fields written with `option`.
+    param : str, optional
+        The Python name of the option the error concerns (``error.param``).
+    """
+
+
+class PartcbWarning(_Phrased, RuntimeWarning):
+    """A warning whose message may name options (fields written with `option`)."""
 
 
 class ModelError(PartcbError, ValueError):

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import ModelError, PartcbError
+from .errors import ModelError, PartcbError, option
+from .validate import refuse
 
 __all__ = [
     "PartcbError",
@@ -95,7 +96,8 @@ def _symmetric(A: sp.csr_matrix, name: str, rtol: float) -> sp.csr_matrix:
     if rel > rtol:
         raise ModelError(
             f"{name} is not symmetric: {where}, above the symmetry tolerance {rtol:.2g} "
-            "(raise symmetry_rtol if that asymmetry is round-off of the exporter)"
+            f"(raise {option('symmetry_rtol')} if that asymmetry is round-off of the exporter)",
+            param="symmetry_rtol",
         )
     if rel > SYMMETRY_QUIET_RTOL:
         warnings.warn(
@@ -173,9 +175,9 @@ class StructuralModel:
         set_ = object.__setattr__
         rtol = self.symmetry_rtol
         if isinstance(rtol, bool) or not isinstance(rtol, (int, float, np.floating, np.integer)):
-            raise ModelError(f"symmetry_rtol must be a number, got {rtol!r}")
+            raise refuse("symmetry_rtol", f" must be a number, got {rtol!r}")
         if not (0 <= float(rtol) < 1):
-            raise ModelError(f"symmetry_rtol must lie in [0, 1), got {rtol!r}")
+            raise refuse("symmetry_rtol", f" must lie in [0, 1), got {rtol!r}")
         if not isinstance(self.name, str):
             raise ModelError(f"name must be a string, got {self.name!r}")
         for name, what in (("K", "stiffness"), ("M", "mass")):

@@ -200,7 +200,7 @@ def metis_partition(model: StructuralModel, n_subdomains: int, *, seed: int = 0)
     """
     n_subdomains = int(n_subdomains)
     # a negative seed is METIS's "pick one": the partition would not be reproducible
-    integer(seed, "the METIS seed (--seed)", minimum=0)
+    integer(seed, "seed", minimum=0)
     vertex, xadj, adjncy, vw = node_graph(model)
     nv = vw.size
     if n_subdomains < 1:
@@ -327,7 +327,7 @@ def read_partition_file(path: str | os.PathLike, model: StructuralModel) -> Part
             try:
                 (i,) = parse_dofs(model, [item])
             except ModelError as exc:
-                raise ModelError(f"partition file {name}, line {k}: {exc}") from None
+                raise exc.within(f"partition file {name}, line {k}") from None
             if sub[i] >= 0 and sub[i] != s:
                 raise ModelError(f"partition file {name}, line {k}: DOF {item} listed twice")
             sub[i] = s
@@ -362,7 +362,7 @@ def _file_partition(sub: np.ndarray, name: str) -> Partition:
     try:
         return Partition(sub, method="file")
     except ModelError as exc:
-        raise ModelError(f"partition file {name}: {exc}") from None
+        raise exc.within(f"partition file {name}") from None
 
 
 def _from_vector(vec, model: StructuralModel, vertex: np.ndarray, nv: int, name: str) -> Partition:

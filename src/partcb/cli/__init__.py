@@ -21,6 +21,8 @@ from .common import (
     EXIT_INTERRUPTED,
     EXIT_REFUSED,
     EXIT_STATUS_HELP,
+    cli_message,
+    option_flags,
     with_exit_status,
 )
 
@@ -64,32 +66,19 @@ def build_parser() -> argparse.ArgumentParser:
     for name, (help_, add) in COMMANDS.items():
         sp_ = sub.add_parser(name, help=help_, description=help_, formatter_class=_Paragraphs)
         sp_.set_defaults(_run=add(sp_))
+        # the options the library's messages may name, spelled as this command's flags
+        sp_.set_defaults(_flags=option_flags(sp_))
         sp_.epilog = with_exit_status(sp_.epilog)
     return parser
 
 
-#: Python names in library messages -> what a CLI user types instead.
-FLAG_NAMES = {
-    "raise symmetry_rtol": "raise --symmetry-rtol",
-    "Use free_free='auto'": "Drop --no-free-free",
-    "use load_model for models": "give it as --model, and a ROM file as --rom",
-}
-
-
-def _cli_message(exc: BaseException) -> str:
-    """One line: the library's message with its Python names in CLI terms."""
-    text = " ".join(str(exc).split())  # one line, whatever the message held
-    for name, flag in FLAG_NAMES.items():
-        text = text.replace(name, flag)
-    return text
-
-
-def _warning_line(command: str, quiet: bool):
+def _warning_line(args: argparse.Namespace):
     """``warnings.showwarning`` for the CLI: one line on stderr, none under --quiet."""
 
     def show(message, category, filename, lineno, file=None, line=None):
-        if not quiet:
-            print(f"partcb {command}: warning: {_cli_message(message)}", file=sys.stderr)
+        if not getattr(args, "quiet", False):
+            text = cli_message(message, args._flags)
+            print(f"partcb {args.command}: warning: {text}", file=sys.stderr)
 
     return show
 
@@ -171,7 +160,7 @@ def _main(argv: Sequence[str] | None = None, n_ranks: int = 1) -> int:
         _warn_idle_ranks(args, n_ranks)
         with warnings.catch_warnings():
             # a fallback notice is one line, not a source excerpt; --quiet silences it
-            warnings.showwarning = _warning_line(args.command, getattr(args, "quiet", False))
+            warnings.showwarning = _warning_line(args)
             return _run(args)
     finally:
         sys.stdout, sys.stderr = out, err
@@ -181,7 +170,7 @@ def _run(args) -> int:
     try:
         return int(args._run(args) or 0)
     except (PartcbError, OSError) as exc:
-        print(f"partcb {args.command}: error: {_cli_message(exc)}", file=sys.stderr)
+        print(f"partcb {args.command}: error: {cli_message(exc, args._flags)}", file=sys.stderr)
         return EXIT_REFUSED
     except ModuleNotFoundError as exc:  # an optional extra is not installed
         extra = EXTRAS.get((exc.name or "").split(".")[0], "all")

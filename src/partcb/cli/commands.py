@@ -16,6 +16,7 @@ from .common import (
     command,
     load_cli_model,
     model_options,
+    partition_options,
     progress,
     stage_line,
     unmet_certificates,
@@ -160,6 +161,10 @@ def _check(p: argparse.ArgumentParser):
 
 
 # ------------------------------------------------------------------------- compare
+#: ``compare``'s METIS subdomains: two, as the paper's truss (`partcb.compare.paper_split`).
+COMPARE_SUBDOMAINS = 2
+
+
 @command("compare", "rival reductions side by side at equal size, with a closed-loop check")
 def _compare(p: argparse.ArgumentParser):
     p.epilog = (
@@ -180,12 +185,7 @@ def _compare(p: argparse.ArgumentParser):
         help="methods to run (default all)",
     )
     g.add_argument("--retain", metavar="DOFS", default="", help="retained DOF (as in reduce)")
-    part = g.add_mutually_exclusive_group()
-    part.add_argument(
-        "--subdomains", type=int, default=2, metavar="N", help="METIS subdomains (default 2)"
-    )
-    part.add_argument("--partition", metavar="FILE", help="partition file (node/DOF -> subdomain)")
-    g.add_argument("--seed", type=int, default=0, help="METIS seed (default 0)")
+    partition_options(g, COMPARE_SUBDOMAINS)
     g.add_argument(
         "--xi",
         type=float,
@@ -219,7 +219,7 @@ def _compare(p: argparse.ArgumentParser):
             mine = {
                 "--damping": args.damping, "--inputs": args.inputs, "--sensors": args.sensors,
                 "--retain": args.retain, "--partition": args.partition,
-                "--subdomains": args.subdomains != 2, "--seed": args.seed != 0,
+                "--subdomains": args.subdomains != COMPARE_SUBDOMAINS, "--seed": args.seed != 0,
                 "--symmetry-rtol": args.symmetry_rtol != 1e-10,
             }  # fmt: skip
             given = [flag for flag, v in mine.items() if v]

@@ -22,6 +22,7 @@ __all__ = [
     "COMMANDS",
     "command",
     "model_options",
+    "model_files",
     "load_cli_model",
     "progress",
     "Stages",
@@ -30,6 +31,9 @@ __all__ = [
     "cli_partition",
     "check_out_dir",
     "check_writable",
+    "option_flags",
+    "cli_message",
+    "partition_options",
     "stage_line",
     "log_to_stderr",
 ]
@@ -107,18 +111,69 @@ def unmet_certificates(refine: dict | None = None, sturm: dict | None = None) ->
     return unmet
 
 
+# --------------------------------------------------------- the library's options
+#: Python parameters whose option has another name here (argparse ``dest``); the rest
+#: are their own dest (``max_steps`` is ``--max-steps``).
+PARAM_DESTS = {"n_target": "target_modes", "n_modes": "modes"}
+#: A parameter set to a value that a flag of its own says.
+SETTING_FLAGS = {
+    ("free_free", "'auto'"): "--free-free",
+    ("free_free", "'error'"): "--no-free-free",
+}
+
+
+def option_flags(parser: argparse.ArgumentParser) -> dict[str, str]:
+    """``dest -> --long-flag`` of every option of ``parser`` (from its own actions)."""
+    return {
+        a.dest: next(s for s in a.option_strings if s.startswith("--"))
+        for a in parser._actions
+        if any(s.startswith("--") for s in a.option_strings)
+    }
+
+
+def cli_message(exc: BaseException | str, flags: dict[str, str]) -> str:
+    """One line: a library error or warning with the options it names as ``flags`` say.
+
+    The library's messages name options by fields (`partcb.errors.option`); here a field
+    becomes the flag of the same option (``tol`` -> ``--tol``, ``n_target`` ->
+    ``--target-modes``, ``free_free='auto'`` -> ``--free-free``, ``keep='certified'`` ->
+    ``--keep certified``). An option this command does not have keeps its Python name.
+    """
+    import ast
+
+    def spell(name: str, value: str | None) -> str | None:
+        flag = flags.get(PARAM_DESTS.get(name, name))
+        if flag is None or value is None:
+            return flag  # None: not an option of this command, said as in Python
+        if (name, value) in SETTING_FLAGS:
+            return SETTING_FLAGS[name, value]
+        try:
+            v = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            return f"{flag} {value}"
+        if isinstance(v, (list, tuple)):  # as --modes takes it: 10,20
+            return f"{flag} {','.join(map(str, v))}"
+        return f"{flag} {v:g}" if isinstance(v, float) else f"{flag} {v}"
+
+    render = getattr(exc, "render", None)
+    text = render(spell) if render is not None else str(exc)
+    return " ".join(text.split())  # one line, whatever the message held
+
+
 # Subcommands register here: name -> (add-arguments function, run function).
 COMMANDS: dict[str, tuple[Callable, Callable]] = {}
 
 
-def command(name: str, help: str):
+def command(name: str, help: str, epilog: str | None = None):
     """Register a subcommand whose ``add(parser)`` defines its options.
 
+    ``epilog`` is the text at the end of its ``--help`` (before the exit statuses).
     Every subcommand also gets ``--verbose/-v`` (the library's log on stderr, `log_to_stderr`).
     """
 
     def deco(add: Callable[[argparse.ArgumentParser], Callable[[argparse.Namespace], int]]):
         def add_logged(p: argparse.ArgumentParser) -> Callable[[argparse.Namespace], int]:
+            p.epilog = epilog
             run = add(p)
             p.add_argument(
                 "--verbose",
@@ -173,16 +228,23 @@ def log_to_stderr(verbosity: int, *, quiet: bool = False) -> Iterator[None]:
         logger.setLevel(level)
 
 
-# -------------------------------------------------------------------------- reduce
+# ------------------------------------------------------------ model and partition
+#: The options that name a model file or single-matrix files: flags and help.
+MODEL_FILES = (
+    (("--model",), "model file (.npz, .mat, .op4, .full)"),
+    (("--stiffness", "-K"), "stiffness matrix K (e.g. K.mtx)"),
+    (("--mass", "-M"), "mass matrix M (e.g. M.mtx)"),
+    (("--damping",), "viscous damping matrix C (optional)"),
+    (("--inputs",), "input matrix B0, N x p (optional)"),
+    (("--sensors",), "displacement sensor matrix S1, q x N"),
+)
+
+
 def model_options(p: argparse.ArgumentParser) -> None:
-    """The options that name a model file or single-matrix files."""
+    """The options that name a model file or single-matrix files (`MODEL_FILES`)."""
     g = p.add_argument_group("model (a model file, or single-matrix files)")
-    g.add_argument("--model", metavar="FILE", help="model file (.npz, .mat, .op4, .full)")
-    g.add_argument("--stiffness", "-K", metavar="FILE", help="stiffness matrix K (e.g. K.mtx)")
-    g.add_argument("--mass", "-M", metavar="FILE", help="mass matrix M (e.g. M.mtx)")
-    g.add_argument("--damping", metavar="FILE", help="viscous damping matrix C (optional)")
-    g.add_argument("--inputs", metavar="FILE", help="input matrix B0, N x p (optional)")
-    g.add_argument("--sensors", metavar="FILE", help="displacement sensor matrix S1, q x N")
+    for flags, help_ in MODEL_FILES:
+        g.add_argument(*flags, metavar="FILE", help=help_)
     g.add_argument(
         "--symmetry-rtol",
         type=float,
@@ -192,6 +254,30 @@ def model_options(p: argparse.ArgumentParser) -> None:
         "writing both triangles in single precision need about 1e-6); an accepted asymmetric "
         "matrix A is replaced by (A + A')/2, with a warning",
     )
+
+
+def model_files(args: argparse.Namespace) -> dict[str, str]:
+    """The model files given: option name (``"stiffness"``) -> path."""
+    names = (flags[0].lstrip("-") for flags, _ in MODEL_FILES)
+    return {n: getattr(args, n) for n in names if getattr(args, n)}
+
+
+def partition_options(g, default: int | None, says: str | None = None) -> None:
+    """Add ``--subdomains N`` or ``--partition FILE``, and ``--seed``, to ``g``.
+
+    Every command that partitions takes these: ``default`` is its ``--subdomains``
+    default (None: chosen by the command, which ``says`` describes for the help).
+    """
+    part = g.add_mutually_exclusive_group()
+    part.add_argument(
+        "--subdomains",
+        type=int,
+        default=default,
+        metavar="N",
+        help=f"METIS subdomains (default: {default if says is None else says})",
+    )
+    part.add_argument("--partition", metavar="FILE", help="partition file (node/DOF -> subdomain)")
+    g.add_argument("--seed", type=int, default=0, help="METIS seed (default 0)")
 
 
 def load_cli_model(args: argparse.Namespace):
@@ -297,17 +383,21 @@ def say(args: argparse.Namespace, text: str) -> None:
         print(text)
 
 
-def executor(args: argparse.Namespace):
-    """The executor of ``--jobs`` / ``--dask`` (a context manager)."""
+def executor(args: argparse.Namespace, jobs: int | None = None):
+    """The executor of ``--jobs`` (or ``jobs``, the number chosen) / ``--dask`` (a context)."""
     from ..parallel import make_executor
 
-    return make_executor(jobs=args.jobs, dask=args.dask)
+    return make_executor(jobs=jobs or args.jobs, dask=args.dask)
 
 
-def cli_partition(args: argparse.Namespace, model):
-    """The partition of ``--partition FILE`` or of METIS with ``--subdomains N``."""
+def cli_partition(args: argparse.Namespace, model, n_subdomains: int | None = None):
+    """The partition of ``--partition FILE``, or of METIS with ``--subdomains N``.
+
+    ``n_subdomains`` (the number a command chose) stands for ``--subdomains`` where given.
+    """
     from ..partition import metis_partition, read_partition_file
 
     if args.partition:
         return read_partition_file(args.partition, model)
-    return metis_partition(model, args.subdomains, seed=args.seed)
+    n = args.subdomains if n_subdomains is None else n_subdomains
+    return metis_partition(model, n, seed=args.seed)

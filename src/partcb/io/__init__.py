@@ -310,7 +310,7 @@ def load_model(
     try:
         model = StructuralModel(**mats, **extras)
     except ModelError as exc:
-        raise ModelError(f"{where}: {exc}") from None
+        raise exc.within(where) from None
     return collocated_outputs(model)
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from ..errors import ModelError, ModelFileError
+from ..errors import ModelError, ModelFileError, option
 from ..linalg import fix_signs
 from ..rom import ROM, ReducedModel, StateSpaceROM
 from .common import FORMAT_KEY, atomic, extension, jsonable
@@ -188,7 +188,11 @@ def load_rom(path: str | os.PathLike) -> ROM:
     kind = contents.get(FORMAT_KEY)
     if kind != "rom":
         what = "a partcb model file" if kind == "model" else "not a partcb ROM file"
-        raise ModelFileError(f"{p}: is {what} (no ROM marker); use load_model for models")
+        raise ModelFileError(
+            f"{p}: is {what} (no ROM marker); models go to "
+            f"{option('model', python='load_model')}, ROM files to "
+            f"{option('rom', python='load_rom')}"
+        )
     first = contents.get("form") == _FIRST_ORDER
     required = (*_SS_MATRICES, "eigenvalues", "n_full")
     if not first:

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from ..errors import MissingExtraError, ModelError
+from ..errors import MissingExtraError, ModelError, PartcbWarning, option
 from . import cholmod, mumps, pardiso, superlu
 from .backend import Backend, Build, installed
 
@@ -221,11 +221,16 @@ def factorize(
     install = {b.name: b.install for b in REGISTRY}
     if solver in DISTRIBUTED_NAMES and solver not in _BACKENDS:
         # no silent fallback: under mpirun every rank would then do the whole job alone
-        raise MissingExtraError(f"solver {solver!r} needs {install[solver]}")
+        raise MissingExtraError(
+            f"{option('solver', solver)} needs {install[solver]}", param="solver"
+        )
     if solver not in _BACKENDS:
         warnings.warn(
-            f"solver {solver!r} is not installed ({install[solver]}); falling back to splu",
-            RuntimeWarning,
+            PartcbWarning(
+                f"{option('solver', solver)} is not installed ({install[solver]}); falling "
+                "back to splu",
+                param="solver",
+            ),
             stacklevel=2,
         )
         solver = "splu"

@@ -17,7 +17,7 @@ from typing import Literal
 
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import ModelError, option
 from ..linalg import SOLVER_NAMES, dense_one_thread
 from ..model import StructuralModel, parse_dofs
 from ..partition import Partition, metis_partition
@@ -238,15 +238,21 @@ def reduce(
     choice(free_free, "free_free", ("auto", "error"))
     if partition is not None and not isinstance(partition, Partition):
         raise ModelError(f"partition must be a Partition, got {type(partition).__name__}")
+    choice(keep, "keep", ("all", "certified"))
+    if keep == "certified" and not m.refines:
+        raise ModelError(
+            f"{option('keep', 'certified')} needs a refined partitioned build, not {m.name}",
+            param="keep",
+        )
     if m.refines:
         options.setdefault("tol", DEFAULT_TOL)
-    options = reduce_options({**options, "subdomains": subdomains})
-    subdomains = options.pop("subdomains")
+    options = reduce_options(
+        {**options, "subdomains": subdomains, "n_modes": n_modes, "keep": keep}
+    )
+    subdomains, n_modes = options.pop("subdomains"), options.pop("n_modes")
+    del options["keep"]
     if m.needs_partition and partition is None:
         partition = metis_partition(model, subdomains)  # as the CLI's --subdomains
-    choice(keep, "keep", ("all", "certified"))
-    if keep == "certified" and not (m.needs_partition and options.get("tol")):
-        raise ModelError("keep='certified' needs a refined partitioned build (a tolerance > 0)")
     if m.free_free:
         options["free_free"] = free_free
     # numpy's dense products on one thread: the sparse solver's threads (MKL's, which

@@ -18,14 +18,16 @@ one block solve for its certificate.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import ModelError, option
 from ..model import StructuralModel
+from ..validate import reduce_options
 
-__all__ = ["Plan", "choose_defaults", "guard_columns", "count_below"]
+__all__ = ["Plan", "check_request", "choose_defaults", "guard_columns", "count_below"]
 
 
 #: How the default path starts its modal columns (`partcb.methods.partitioned.partitioned_basis`).
@@ -62,6 +64,8 @@ class Plan:
         The band rule's ``f_max`` (only when the user chose the fixed-interface band).
     n_target : int or None
         Modes the tolerance applies to.
+    fmax_factor, max_modes : float, int or None
+        The user's shape of the fixed-interface band of ``fmax_hz`` (None: the default).
     start : {"modes", "krylov", "lanczos"}
         Where the modal columns start (`partcb.methods.partitioned.partitioned_basis`).
     jobs : int
@@ -77,12 +81,15 @@ class Plan:
     start: str
     jobs: int
     reasons: tuple[str, ...] = ()
+    fmax_factor: float | None = None
+    max_modes: int | None = None
 
     def reduce_options(self) -> dict:
         """The keyword arguments of `partcb.reduce` this plan fixes."""
         out = {"n_target": self.n_target, "start": self.start}
         if self.fmax_hz is not None:
-            out["fmax_hz"] = self.fmax_hz
+            out.update(fmax_hz=self.fmax_hz, fmax_factor=self.fmax_factor)
+            out["max_modes"] = self.max_modes
         else:
             out["n_modes"] = self.n_modes
         return out
@@ -117,6 +124,67 @@ def count_below(model: StructuralModel, fmax_hz: float, solver: str = "auto") ->
     return int(n_neg + n_zero)
 
 
+def _explicit(n_modes, n_subdomains, partition_file) -> bool:
+    # the user chose the paper's construction: fixed-interface modes of subdomains
+    return n_modes is not None or bool(partition_file) or (n_subdomains or 1) > 1
+
+
+def _refuse_unplannable(n_target, fmax_hz, n_modes, fmax_factor, max_modes, explicit, tol):
+    if n_modes is None and fmax_hz is None and n_target is None:
+        raise ModelError(
+            f"say how many modes: {option('n_target', metavar='N')}, "
+            f"{option('fmax_hz', metavar='F')} or {option('n_modes', metavar='N')}"
+        )
+    default_path = tol and not explicit  # no fixed-interface band there
+    if default_path and (max_modes is not None or fmax_factor is not None):
+        raise ModelError(
+            f"{option('max_modes')} and {option('fmax_factor')} shape the fixed-interface "
+            f"band: they go with {option('subdomains')}, {option('partition')} or "
+            f"{option('n_modes')} (the default path certifies every mode below "
+            f"{option('fmax_hz')})",
+            param="max_modes" if max_modes is not None else "fmax_factor",
+        )
+
+
+def check_request(options: Mapping, *, partition_file: bool = False) -> dict:
+    """Check a request of `choose_defaults` and `partcb.reduce` before any work.
+
+    The options' own rules (`partcb.validate.reduce_options`) and the plan's: something
+    says how many modes, and the band's shape (``fmax_factor``, ``max_modes``) is not
+    given to the default path, which has no fixed-interface band. The CLI calls it
+    before it loads the model.
+
+    Parameters
+    ----------
+    options : dict
+        `partcb.reduce` keywords (``n_target``, ``fmax_hz``, ``n_modes``, ``subdomains``,
+        ``tol``, ...); ``tol`` absent is `partcb.methods.DEFAULT_TOL`.
+    partition_file : bool
+        The user gave a partition (``--partition``).
+
+    Returns
+    -------
+    dict
+        The options as `partcb.validate.reduce_options` returns them.
+
+    Raises
+    ------
+    ModelError
+        The first option that cannot be, naming it (``error.param``).
+    """
+    from . import DEFAULT_TOL  # the library's one default (not at import: a cycle)
+
+    out = reduce_options(dict(options))
+    get = out.get
+    explicit = _explicit(get("n_modes"), get("subdomains"), partition_file)
+    tol = out.get("tol", DEFAULT_TOL)
+    _refuse_unplannable(
+        get("n_target"), get("fmax_hz"), get("n_modes"), get("fmax_factor"), get("max_modes"),
+        explicit, tol,
+    )  # fmt: skip
+    return out
+
+
 def choose_defaults(
     model: StructuralModel,
     retained: np.ndarray,
@@ -124,6 +192,8 @@ def choose_defaults(
     n_target: int | None = None,
     fmax_hz: float | None = None,
     n_modes: int | list[int] | None = None,
+    fmax_factor: float | None = None,
+    max_modes: int | None = None,
     n_subdomains: int | None = None,
     partition_file: bool = False,
     jobs: int | None = None,
@@ -147,6 +217,9 @@ def choose_defaults(
         of exact modes below it is counted (`count_below`) and they become the targets.
     n_modes : int or list of int, optional
         An explicit budget (``--modes``): the paper's fixed-interface modes.
+    fmax_factor, max_modes : float or int, optional
+        The shape of the fixed-interface band of ``fmax_hz`` (``--fmax-factor``,
+        ``--max-modes``): only where the user chose the fixed-interface construction.
     n_subdomains : int, optional
         Explicit METIS subdomains (``--subdomains``).
     partition_file : bool
@@ -167,13 +240,13 @@ def choose_defaults(
     Raises
     ------
     ModelError
-        If nothing says how many modes are wanted.
+        If nothing says how many modes are wanted, or the band's shape is given to the
+        default path (which has no fixed-interface band).
     """
     cores = cores or os.cpu_count() or 1
     reasons: list[str] = []
-    explicit = n_modes is not None or partition_file or (n_subdomains or 1) > 1
-    if n_modes is None and fmax_hz is None and n_target is None:
-        raise ModelError("say how many modes: --target-modes N, --fmax-hz F or --modes N")
+    explicit = _explicit(n_modes, n_subdomains, partition_file)
+    _refuse_unplannable(n_target, fmax_hz, n_modes, fmax_factor, max_modes, explicit, tol)
     if explicit or not tol:
         # the user chose the paper's construction (or the paper's basis, tol 0): keep it
         from . import DEFAULT_SUBDOMAINS  # the library's one default (not at import: a cycle)
@@ -192,11 +265,17 @@ def choose_defaults(
                 f"jobs: {n_jobs} worker processes for the {n_sub} subdomain eigen-solves "
                 f"({cores} cores)"
             )
-        return Plan(n_sub, n_modes, fmax_hz, n_target, "modes", n_jobs, tuple(reasons))
+        return Plan(
+            n_sub, n_modes, fmax_hz, n_target, "modes", n_jobs, tuple(reasons),
+            fmax_factor=fmax_factor, max_modes=max_modes,
+        )  # fmt: skip
     if fmax_hz is not None:
         n_below = count_below(model, fmax_hz, solver)
         if n_below == 0:
-            raise ModelError(f"--fmax-hz {fmax_hz:g}: the model has no mode below {fmax_hz:g} Hz")
+            raise ModelError(
+                f"{option('fmax_hz', fmax_hz)}: the model has no mode below {fmax_hz:g} Hz",
+                param="fmax_hz",
+            )
         reasons.append(
             f"targets: the {n_below} exact modes below {fmax_hz:g} Hz (Sturm count of "
             "K - (2 pi f)^2 M)"

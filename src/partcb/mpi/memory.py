@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import os
 import resource
+import sys
 
 __all__ = ["peak_rss_mb", "mem_available_mb", "check_memory"]
 
 
 def peak_rss_mb() -> float:
-    """Peak resident memory of this process so far, in MB."""
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    """Peak resident memory of this process so far, in MB (worker processes apart)."""
+    # ru_maxrss is in kilobytes on Linux (bytes on macOS)
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return rss / (1024.0**2 if sys.platform == "darwin" else 1024.0)
 
 
 def mem_available_mb() -> float | None:
