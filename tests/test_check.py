@@ -1,4 +1,4 @@
-"""Evidence report (issue 3, item 6): frequencies, MAC, residuals, FRF full vs reduced."""
+"""Evidence report: frequencies, MAC, residuals, FRF full vs reduced."""
 
 import dataclasses
 import json
@@ -114,7 +114,7 @@ def test_frf_against_direct_solve(paper):
 
 
 def test_frf_samples_log_spaced_and_dense_at_every_resonance(paper):
-    # issue 15: 200 linear samples missed the resonance peaks
+    # 200 linearly spaced samples missed the resonance peaks
     m, _, rom, _, _, _ = paper
     rep = check_rom(m, rom, n_freq=40)
     f = rep.freq_hz
@@ -157,7 +157,7 @@ def test_large_model_skips_full_solve(paper, monkeypatch):
     assert "skipped" in rep.to_markdown()
 
 
-def test_free_free_check():
+def test_check_of_a_free_free_rom_sets_the_rigid_modes_apart():
     model = free_truss(8)
     lab = {s: i for i, s in enumerate(model.labels)}
     ret = np.array([lab["0:UX"], lab["0:UY"], lab["0:UZ"]])
@@ -173,7 +173,7 @@ def test_free_free_check():
     assert np.isfinite(rep.frf_rel_err).all()
 
 
-def test_default_io(paper):
+def test_default_io_is_unit_forces_with_collocated_outputs(paper):
     m, *_ = paper
     bare = m.with_(B0=None, S1=None, S2=None)
     io = default_io(bare, np.array([3, 7]))
@@ -205,7 +205,7 @@ def test_outputs_markdown_json_plots(paper, tmp_path):
     assert plot_frf(rep, ax=ax) is ax and plot_mac(rep, ax=ax) is ax
 
 
-def test_size_mismatch(paper):
+def test_check_refuses_a_model_of_another_size(paper):
     m, _, rom, _, _, _ = paper
     other = partcb.lattice_truss(3, 2, 2)
     with pytest.raises(ModelError, match="84 DOF"):

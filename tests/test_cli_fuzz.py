@@ -1,4 +1,4 @@
-"""Issue 10, item 8: fuzz the CLI's arguments and input files.
+"""Fuzz the CLI's arguments and input files.
 
 Every run must end in exit 0 with a valid output (3 if a certificate asked for was not
 reached), or exit 2 with exactly one line on stderr; never a traceback; an existing
@@ -240,7 +240,7 @@ def test_the_cli_answers_or_refuses_in_one_line(files, case):
           "3", "--out", "x.npz"], "--target-modes 3: --modes 2 keeps only 2 modal columns"),
     ],
 )  # fmt: skip
-def test_the_issues_inputs_are_refused_in_one_line(files, argv, message):
+def test_bad_inputs_are_refused_in_one_true_line(files, argv, message):
     folder, _ = files
     with contextlib.chdir(folder):
         rc, err = _run(argv)
@@ -263,7 +263,7 @@ def test_a_failed_paper_leaves_no_folder(tmp_path, monkeypatch):
     assert rc == 2 and "boom" in err and not (tmp_path / "out").exists()
 
 
-def test_one_shot_edge_models(files):
+def test_one_dof_and_all_retained_models_reduce_with_every_solver(files):
     folder, models = files
     with contextlib.chdir(folder):
         # a 1x1 model and every DOF retained: T = I, with every back end

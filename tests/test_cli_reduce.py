@@ -1,4 +1,4 @@
-"""``partcb reduce`` and ``partcb check`` end to end (issue 3, items 5-6), and bad input."""
+"""``partcb reduce`` and ``partcb check`` end to end, and bad input."""
 
 import os
 
@@ -34,14 +34,16 @@ def _run(argv, capsys):
     return rc, out.out, out.err
 
 
-ISSUE_ARGS = ["--retain", "12,40,41,97", "--subdomains", "4", "--modes", "40"]
+LATTICE_ARGS = ["--retain", "12,40,41,97", "--subdomains", "4", "--modes", "40"]
 
 
-def test_issue_command_as_written(mtx, lattice, capsys, monkeypatch):
+def test_reduce_of_mtx_files_has_unit_force_inputs_at_the_retained_dof(
+    mtx, lattice, capsys, monkeypatch
+):
     m, w = lattice
     monkeypatch.chdir(mtx)
     rc, out, err = _run(
-        ["reduce", "--stiffness", "K.mtx", "--mass", "M.mtx", *ISSUE_ARGS, "--out", "rom.npz"],
+        ["reduce", "--stiffness", "K.mtx", "--mass", "M.mtx", *LATTICE_ARGS, "--out", "rom.npz"],
         capsys,
     )
     assert rc == 0, err
@@ -78,9 +80,9 @@ def test_issue_command_as_written(mtx, lattice, capsys, monkeypatch):
     np.testing.assert_allclose(C[:, :n_r], G.T, atol=1e-10)
     # deterministic: a second run gives the same file contents
     assert (
-        _run(["reduce", "-K", "K.mtx", "-M", "M.mtx", *ISSUE_ARGS, "--out", "b.npz", "-q"], capsys)[
-            0
-        ]
+        _run(
+            ["reduce", "-K", "K.mtx", "-M", "M.mtx", *LATTICE_ARGS, "--out", "b.npz", "-q"], capsys
+        )[0]
         == 0
     )
     again = load_rom(mtx / "b.npz")
@@ -158,7 +160,7 @@ def test_every_format_gives_the_same_rom(tmp_path, lattice, capsys):
         )
 
 
-def test_options(tmp_path, lattice, capsys):
+def test_counts_band_partition_file_and_damping_reach_the_rom(tmp_path, lattice, capsys):
     m, w = lattice
     save_model(m, tmp_path / "m.npz")
     base = ["reduce", "--model", tmp_path / "m.npz", "--retain", "50:UX,97"]
@@ -240,7 +242,7 @@ def test_reduce_check_and_check_command(tmp_path, mtx, capsys):
             mtx / "K.mtx",
             "-M",
             mtx / "M.mtx",
-            *ISSUE_ARGS,
+            *LATTICE_ARGS,
             "--out",
             out,
             "--check",
@@ -279,7 +281,7 @@ def test_reduce_check_and_check_command(tmp_path, mtx, capsys):
             mtx / "K.mtx",
             "-M",
             mtx / "M.mtx",
-            *ISSUE_ARGS,
+            *LATTICE_ARGS,
             "--out",
             tmp_path / "noT.npz",
             "-q",
@@ -378,7 +380,7 @@ def test_bad_input_one_line_no_output(tmp_path, lattice, capsys):
 
 
 def test_parallel_jobs_give_the_same_rom(mtx, capsys):
-    base = ["reduce", "-K", mtx / "K.mtx", "-M", mtx / "M.mtx", *ISSUE_ARGS, "-q"]
+    base = ["reduce", "-K", mtx / "K.mtx", "-M", mtx / "M.mtx", *LATTICE_ARGS, "-q"]
     assert _run([*base, "--out", mtx / "serial.npz"], capsys)[0] == 0
     rc, _, err = _run([*base, "--jobs", "2", "--solver", "splu", "--out", mtx / "par.npz"], capsys)
     assert rc == 0, err
@@ -404,7 +406,7 @@ def _static_gain(A, B, C, D):
 
 
 def test_default_outputs_are_collocated(tmp_path, capsys):
-    """Issue 15 item 3: with --inputs and no --sensors the outputs are S1 = B0'.
+    """With --inputs and no --sensors the outputs are S1 = B0'.
 
     B0's columns at DOF 83, 12, 40, 41 (not sorted): output i must be the displacement
     at input i, so the ROM's static gain is the full model's B0' K^-1 B0 (the partitioned

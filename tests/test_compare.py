@@ -397,7 +397,7 @@ def test_compare_needs_positive_damping(capsys, small):
 
 
 def test_large_model_reference_matches_the_dense_one():
-    # issue 9 item 4: above COMPARE_MAX_DOF the reference is modal + static correction;
+    # above COMPARE_MAX_DOF the reference is modal + static correction;
     # on a model small enough for both, it must agree with the exact dense reference
     from partcb import lattice_truss
     from partcb.metrics import reference, sigma_max

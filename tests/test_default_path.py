@@ -1,4 +1,4 @@
-"""The default fast path (issue 17): the chosen plan, the Lanczos start, the compact ROM."""
+"""The default fast path: the chosen plan, the Lanczos start, the compact ROM."""
 
 import numpy as np
 import pytest
@@ -130,7 +130,7 @@ def test_fmax_targets_are_the_modes_below(lattice):
     assert p.n_target == 8 and p.start == "lanczos"
 
 
-def test_cli_default_path(lattice, tmp_path, capsys):
+def test_cli_target_modes_alone_takes_the_default_path(lattice, tmp_path, capsys):
     m, w = lattice
     save_model(m, tmp_path / "m.npz")
     argv = ["reduce", "--model", str(tmp_path / "m.npz"), "--retain", "12,40,41,97",

@@ -107,8 +107,8 @@ def test_velocity_outputs_and_the_global_factor():
     assert np.isclose(rho_global(0.05), 1 / (2 * 0.05 * np.sqrt(1 - 0.05**2)))
 
 
-def test_paper_truss_targets():
-    # the targets: SRM34 and the refined SRM34, xi = 0.02, 400 frequencies up to
+def test_frf_bound_covers_the_paper_truss_and_is_tight():
+    # the paper's targets: SRM34 and the refined SRM34, xi = 0.02, 400 frequencies up to
     # 1.2 x the 10th reduced frequency
     pt = partcb.paper_truss()
     model = pt.model

@@ -220,7 +220,7 @@ ANSYS_FREQ_HZ = [
 ]  # fmt: skip
 
 
-def test_ansys_full_example(tmp_path):
+def test_ansys_full_file_reads_with_labels_and_its_frequencies(tmp_path):
     from ansys.mapdl import reader
     from ansys.mapdl.reader import examples
 

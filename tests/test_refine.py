@@ -1,4 +1,4 @@
-"""Refinement of the partitioned basis with the K_oo factor (issue 9, items 1-2)."""
+"""Refinement of the partitioned basis with the K_oo factor."""
 
 import numpy as np
 import pytest
@@ -42,7 +42,7 @@ def _static_at(model, T, dofs):
     return x_full[dofs], x_rom[dofs]
 
 
-def test_refined_truss_targets(truss):
+def test_refinement_certifies_the_paper_truss_at_the_same_size(truss):
     pt, part, w, _ = truss
     model = pt.model
     plain_b, plain = _rom(model, part, [10, 20])
@@ -118,7 +118,7 @@ def test_random_models_converge(consistent):
     assert np.max(np.abs(rom.omega2[:6] - w[:6]) / w[:6]) <= 1e-9
 
 
-def test_free_free_refined(truss):
+def test_refinement_keeps_the_rigid_modes_of_a_free_truss_exact(truss):
     model = free_truss(10)
     lab = {s: i for i, s in enumerate(model.labels)}
     w, _ = dense_modes(model.K.toarray(), model.M.toarray())

@@ -229,7 +229,7 @@ def test_indefinite_factorization_solves_K_minus_w2_M(solver):
             factorize(A, solver=solver)  # the SPD path refuses it
 
 
-def test_one_rigid_rule():
+def test_is_rigid_is_relative_to_the_spectrum_scale():
     # round-off zeros are rigid; a soft genuine mode beside a stiff one is not
     w2 = np.array([-3e-5, 2e-4, 100.0, 1e12])
     np.testing.assert_array_equal(linalg.is_rigid(w2), [True, True, False, False])
