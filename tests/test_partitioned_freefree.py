@@ -195,6 +195,7 @@ def test_cli_no_free_free_exits_2_with_one_line(truss, tmp_path, capsys):
     assert main([*argv, "--no-free-free"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("partcb reduce: error: K_oo")
+    assert "Use --free-free for a mass-shifted factorization" in err[0]  # the flag, not Python
     assert not out.exists()
     assert main(argv) == 0
     assert out.exists()

@@ -11,7 +11,7 @@ import warnings
 
 import numpy as np
 
-from ..errors import FreeFreeError, IndefiniteError, SingularMatrixError
+from ..errors import FreeFreeError, IndefiniteError, SingularMatrixError, option
 from ..linalg import (
     Factor,
     factor_with_mass_shift,
@@ -56,8 +56,9 @@ def factor_K_oo(K_oo, M_oo, solver: str, free_free: str):
     if free_free == "error":
         raise FreeFreeError(
             "K_oo (K without the retained DOF) is singular: the retained DOF do not restrain "
-            "every rigid-body motion (a free-free structure). Use free_free='auto' "
-            "for a mass-shifted factorization with rigid-body modes kept."
+            f"every rigid-body motion (a free-free structure). Use {option('free_free', 'auto')} "
+            "for a mass-shifted factorization with rigid-body modes kept.",
+            param="free_free",
         )
     # 6 rigid-body modes per free piece: retained DOF that cut the structure into several
     # floating pieces leave more, so ask for more modes until a non-null one shows up
