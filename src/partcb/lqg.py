@@ -60,7 +60,7 @@ class LQGWeights:
     def __post_init__(self) -> None:
         # a zero or negative weight gives no controller (or a Riccati failure later)
         for name in ("q_y", "r_u", "w", "v"):
-            real(getattr(self, name), f"the LQG weight {name}", lo=0.0, lo_open=True)
+            real(getattr(self, name), f"{name} (an LQG weight)", lo=0.0, lo_open=True)
 
 
 def _riccati(A, B, C, weights: LQGWeights, g0: float):

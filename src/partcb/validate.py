@@ -32,14 +32,15 @@ __all__ = [
 def refuse(name: str, text: str) -> ModelError:
     """The `ModelError` of option ``name`` followed by ``text``, carrying ``error.param``.
 
-    ``name`` is a Python parameter, perhaps indexed (``"n_modes[2]"``), spelled by the
-    interface showing the message, or a phrase such as ``"k_eig (modes compared)"``
-    (shown as it is, no ``param``).
+    ``name`` is a Python parameter, perhaps indexed (``"n_modes[2]"``) or described
+    (``"k_eig (modes compared)"``): the parameter is spelled by the interface showing
+    the message (``--k (modes compared)`` in the CLI). Any other phrase (``"the FRF
+    band [Hz]"``) is shown as it is, with no ``param``.
     """
-    m = re.fullmatch(r"([A-Za-z_]\w*)(\[.*\])?", name)
+    m = re.fullmatch(r"([A-Za-z_]\w*)(\[[^\]]*\])?( \(.*\))?", name)
     if m is None:
         return ModelError(f"{name}{text}")
-    return ModelError(f"{option(m[1])}{m[2] or ''}{text}", param=m[1])
+    return ModelError(f"{option(m[1])}{m[2] or ''}{m[3] or ''}{text}", param=m[1])
 
 
 def integer(value, name: str, minimum: int | None = None, maximum: int | None = None) -> int:

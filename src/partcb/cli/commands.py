@@ -121,7 +121,7 @@ def _check(p: argparse.ArgumentParser):
         from ..io import load_rom
         from ..report import write_check
 
-        integer(args.k, "--k", minimum=1)
+        integer(args.k, "--k", minimum=1)  # before the files are read
         # each sample is a complex solve of the full model: past this it runs for hours
         integer(args.n_freq, "--n-freq", minimum=1, maximum=CHECK_MAX_FREQ)
         if args.out:
@@ -241,11 +241,6 @@ def _compare(p: argparse.ArgumentParser):
         for m in methods:
             get_method(m)
         check_methods(methods, "--methods")
-        # the library checks the same values; checked here under the flags' names first
-        integer(args.k, "--k", minimum=1)
-        if args.tf is not None:
-            real(args.tf, "--tf", lo=0.0, lo_open=True)
-        real(args.q_y, "--q-y", lo=0.0, lo_open=True)
         if args.source == "paper":
             sizes = check_sizes(
                 sizes, 84, "--sizes"

@@ -114,7 +114,7 @@ def unmet_certificates(refine: dict | None = None, sturm: dict | None = None) ->
 # --------------------------------------------------------- the library's options
 #: Python parameters whose option has another name here (argparse ``dest``); the rest
 #: are their own dest (``max_steps`` is ``--max-steps``).
-PARAM_DESTS = {"n_target": "target_modes", "n_modes": "modes"}
+PARAM_DESTS = {"n_target": "target_modes", "n_modes": "modes", "k_eig": "k", "t_final": "tf"}
 #: A parameter set to a value that a flag of its own says.
 SETTING_FLAGS = {
     ("free_free", "'auto'"): "--free-free",
