@@ -82,7 +82,8 @@ def test_memory_check_refuses_a_factorization_that_cannot_fit(lattice, monkeypat
     from partcb.mpi import MumpsError
 
     monkeypatch.setenv("PARTCB_MEM_AVAILABLE_MB", "0.5")  # a node with 0.5 MB to give
-    with pytest.raises(MumpsError, match=r"in core needs about .* available: use --out-of-core"):
+    in_core = r"in core needs about .* available: use partcb.linalg.out_of_core\(MB\)"
+    with pytest.raises(MumpsError, match=in_core):
         linalg.factorize(lattice.K, "mumps", "K")
     with linalg.out_of_core(1), pytest.raises(MumpsError, match="out of core .* more nodes"):
         linalg.factorize(lattice.K, "mumps", "K")
@@ -233,6 +234,7 @@ def test_mpirun_memory_refusal_is_one_line_exit_2(files):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     lines = _partcb_lines(r.stderr)
     assert len(lines) == 1 and "(2 rank(s)) and 0 MB are available" in lines[0], r.stderr
+    assert "use --out-of-core MB (MUMPS then needs" in lines[0], r.stderr
     assert not (files / "x.npz").exists()
 
 

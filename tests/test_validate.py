@@ -114,3 +114,23 @@ def test_bad_compare_sizes_and_lqg_weights_are_refused():
         with pytest.raises(ModelError):
             check_sizes(bad, 84)
     assert check_sizes([4, 10.0], 84) == [4, 10]
+
+
+def test_memory_refusal_names_out_of_core_as_each_interface_does():
+    from partcb.cli import build_parser
+    from partcb.cli.common import cli_message
+    from partcb.errors import OutOfMemoryError
+    from partcb.mpi.memory import check_memory
+
+    reps = [{"host": "n1", "est_incore_mb": 900.0, "est_ooc_mb": 90.0, "mem_available_mb": 100.0}]
+    with pytest.raises(OutOfMemoryError) as info:
+        check_memory(reps, out_of_core=False, mem_relax=0)
+    err = info.value
+    assert isinstance(err, MemoryError) and err.param == "out_of_core"
+    assert "use partcb.linalg.out_of_core(MB) (MUMPS then needs about 90 MB" in str(err)
+    args = build_parser().parse_args(["reduce", "--out", "rom.npz"])  # its flags: args._flags
+    cli = cli_message(err, args._flags)
+    assert "use --out-of-core MB (MUMPS then needs about 90 MB per rank)" in cli
+    with pytest.raises(OutOfMemoryError, match="out of core needs about 90 MB") as info:
+        check_memory([{**reps[0], "mem_available_mb": 50.0}], out_of_core=True, mem_relax=0)
+    assert info.value.param is None and "more nodes" in str(info.value)

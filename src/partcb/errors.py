@@ -31,6 +31,7 @@ __all__ = [
     "SingularMatrixError",
     "IndefiniteError",
     "FreeFreeError",
+    "OutOfMemoryError",
     "ExecutorError",
     "EXTRAS",
     "require",
@@ -162,6 +163,10 @@ class FreeFreeError(PartcbError, ValueError):
 
 class CertificateError(PartcbError, ValueError):
     """A certificate or Sturm count cannot be computed for this reduced model."""
+
+
+class OutOfMemoryError(PartcbError, MemoryError):
+    """A factorization needs more memory than the machine gives (refused, or it ran out)."""
 
 
 class ExecutorError(PartcbError, RuntimeError):

@@ -13,7 +13,7 @@ import os
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import PartcbError, SingularMatrixError
+from ..errors import OutOfMemoryError, PartcbError, SingularMatrixError
 from .backend import Backend, Built, check_pivots, ooc_budget
 
 __all__ = ["BACKEND", "build", "load_mkl_rt"]
@@ -116,7 +116,7 @@ def build(A: sp.spmatrix, name: str, definite: bool = True, stats: dict | None =
         if err == -4:  # zero or negative pivot: not positive definite
             raise SingularMatrixError(f"{name} is not positive definite (PARDISO error -4)")
         if err == -2:
-            raise MemoryError(f"PARDISO ran out of memory factorizing {name}")
+            raise OutOfMemoryError(f"PARDISO ran out of memory factorizing {name}")
         raise PartcbError(f"PARDISO failed on {name} with error {err}")
     nnz = int(ip[17])
     if stats is not None and ooc_mb is not None:

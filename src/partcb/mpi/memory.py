@@ -6,7 +6,13 @@ import os
 import resource
 import sys
 
-__all__ = ["peak_rss_mb", "mem_available_mb", "check_memory"]
+from ..errors import OutOfMemoryError, option
+
+__all__ = ["OUT_OF_CORE", "peak_rss_mb", "mem_available_mb", "check_memory"]
+
+#: The message field of the out-of-core option: ``--out-of-core MB`` in the CLI, the
+#: `partcb.linalg.out_of_core` context in Python (no function takes it as a keyword).
+OUT_OF_CORE = option("out_of_core", metavar="MB", python="partcb.linalg.out_of_core(MB)")
 
 
 def peak_rss_mb() -> float:
@@ -41,6 +47,12 @@ def check_memory(reps: list[dict], out_of_core: bool, mem_relax: int) -> None:
     Without this the OOM killer ends the job minutes later with no word of why. The
     estimates include the ``ICNTL(14)`` relaxation, which is mostly never touched: it is
     taken off, so only a factorization that needs more than the node has is refused.
+
+    Raises
+    ------
+    OutOfMemoryError
+        A node has less memory than its ranks need; in core, the message suggests
+        factoring out of core (``error.param`` is then ``"out_of_core"``).
     """
     key = "est_ooc_mb" if out_of_core else "est_incore_mb"
     nodes: dict[str, list] = {}
@@ -58,10 +70,11 @@ def check_memory(reps: list[dict], out_of_core: bool, mem_relax: int) -> None:
             hint = (
                 "more nodes"
                 if out_of_core
-                else "--out-of-core (MUMPS then needs about "
+                else f"{OUT_OF_CORE} (MUMPS then needs about "
                 f"{max(r.get('est_ooc_mb') or 0 for r in reps):,.0f} MB per rank) or more nodes"
             )
-            raise MemoryError(
+            raise OutOfMemoryError(
                 f"MUMPS's analysis says the factorization {what} needs about {need:,.0f} MB "
-                f"on {host} ({count} rank(s)) and {avail:,.0f} MB are available: use {hint}"
+                f"on {host} ({count} rank(s)) and {avail:,.0f} MB are available: use {hint}",
+                param=None if out_of_core else "out_of_core",
             )

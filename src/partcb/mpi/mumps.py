@@ -21,7 +21,7 @@ import scipy.sparse as sp
 from ..errors import MissingExtraError, SingularMatrixError
 from . import session
 from .launcher import world
-from .memory import check_memory, mem_available_mb, peak_rss_mb
+from .memory import OUT_OF_CORE, check_memory, mem_available_mb, peak_rss_mb
 from .ordering import metis_order
 from .session import MumpsError, step
 
@@ -54,7 +54,8 @@ _ERRORS = {
     -9: "real workspace too small (MUMPS ICNTL(14))",
     -10: "numerically singular ({info2} pivots eliminated): the model has a mechanism or "
     "too few constraints",
-    -13: "out of memory (an allocation of {info2} entries failed): use more ranks or --out-of-core",
+    -13: "out of memory (an allocation of {info2} entries failed): use more ranks or "
+    + OUT_OF_CORE,
     -17: "MPI send buffer too small (MUMPS ICNTL(14))",
     -19: "the memory limit ICNTL(23) is too small",
     -20: "MPI receive buffer too small (MUMPS ICNTL(14))",
@@ -162,7 +163,8 @@ def worker_free(comm, fid: int) -> None:
 
 def _describe(g1: int, g2: int) -> str:
     text = _ERRORS.get(g1, "see the MUMPS user guide, 'Error diagnostics'")
-    return f"{text.format(info2=g2)} (MUMPS INFOG(1)={g1}, INFOG(2)={g2})"
+    # replace, not format: the text may hold option fields (`OUT_OF_CORE`) for the error
+    return f"{text.replace('{info2}', str(g2))} (MUMPS INFOG(1)={g1}, INFOG(2)={g2})"
 
 
 class MumpsFactor:

@@ -89,7 +89,8 @@ def step(comm, prepare: Callable, call: Callable, report: Callable) -> tuple[lis
         prepare()
         ok = 1
     except Exception as exc:  # noqa: BLE001  (any failure must reach rank 0, not hang)
-        err = f"rank {comm.rank}: {type(exc).__name__}: {exc}"
+        # a partcb error's template keeps its option fields for the error rank 0 raises
+        err = f"rank {comm.rank}: {type(exc).__name__}: {getattr(exc, 'template', exc)}"
         ok = 0
     if comm.allreduce(ok, op=MPI.MIN):
         try:
