@@ -353,6 +353,7 @@ def _bad_cases(tmp_path, m):
     yield "truncated", ["-K", tmp_path / "Kt.mtx", "-M", tmp_path / "M.mtx"], "Kt.mtx"
     (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 this is not a zip file at all")
     yield "corrupt", ["--model", tmp_path / "bad.npz"], "bad.npz"
+    yield "one matrix", ["--model", tmp_path / "K.mtx"], "one by one: --stiffness FILE, --mass FILE"
     yield "missing", ["-K", tmp_path / "nope.mtx", "-M", tmp_path / "M.mtx"], "nope.mtx"
     yield "no retained", ok, "nothing to retain"
     yield "bad xi", [*ok, "--retain", "12", "--xi", "1.5"], "--xi"

@@ -410,7 +410,7 @@ def test_wrong_extension_unknown_extension_and_missing_files(tmp_path, truss):
     folder.mkdir()
     with pytest.raises(ModelFileError, match=r"dir\.mtx: is a folder"):
         load_model(stiffness=folder, mass=f)
-    with pytest.raises(ModelFileError, match="holds a single matrix"):
+    with pytest.raises(ModelFileError, match="single matrix; give .* stiffness=FILE, mass=FILE"):
         load_model(f)
 
 

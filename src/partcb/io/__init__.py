@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from ..errors import MissingExtraError, ModelError, ModelFileError
+from ..errors import MissingExtraError, ModelError, ModelFileError, option
 from ..model import StructuralModel, collocated_outputs
 from .common import (
     FORMAT_KEY,
@@ -276,8 +276,9 @@ def load_model(
         p, contents = read_file(path)
         if extension(p) in SINGLE_MATRIX:
             raise ModelFileError(
-                f"{p}: a {extension(p)} file holds a single matrix; pass the files as "
-                "load_model(stiffness=..., mass=..., ...)"
+                f"{p}: a {extension(p)} file holds a single matrix; give the files one by "
+                f"one: {option('stiffness', metavar='FILE')}, {option('mass', metavar='FILE')}"
+                ", ..."
             )
         mats, extras = _model_parts(p, contents)
         files.append(str(p))
