@@ -443,3 +443,13 @@ def test_default_outputs_are_collocated(tmp_path, capsys):
     rom = partcb.reduce(api_model, partition=metis_partition(api_model, 2), n_modes=20)
     ss = rom.to_control()
     assert np.abs(_static_gain(ss.A, ss.B, ss.C, ss.D) - ref).max() <= 1e-8 * np.abs(ref).max()
+
+
+def test_model_help_lists_the_registered_model_formats():
+    from partcb.cli.common import MODEL_FILES
+    from partcb.io import FORMATS
+
+    help_ = dict(MODEL_FILES)[("--model",)]
+    for fmt in FORMATS:
+        for ext in fmt.extensions:  # a model file holds several matrices
+            assert (ext in help_) == (not fmt.single_matrix), (ext, help_)

@@ -9,6 +9,7 @@ import sys
 from collections.abc import Callable, Iterator, Sequence
 
 from ..errors import ModelError
+from ..io.formats import MODEL_EXTENSIONS, SINGLE_MATRIX
 
 __all__ = [
     "EXIT_OK",
@@ -229,9 +230,13 @@ def log_to_stderr(verbosity: int, *, quiet: bool = False) -> Iterator[None]:
 
 
 # ------------------------------------------------------------ model and partition
-#: The options that name a model file or single-matrix files: flags and help.
+#: The options that name a model file or single-matrix files: flags and help (the
+#: model formats from the registry, so a new one is listed where it is registered).
 MODEL_FILES = (
-    (("--model",), "model file (.npz, .mat, .op4, .full)"),
+    (
+        ("--model",),
+        f"model file ({', '.join(e for e in MODEL_EXTENSIONS if e not in SINGLE_MATRIX)})",
+    ),
     (("--stiffness", "-K"), "stiffness matrix K (e.g. K.mtx)"),
     (("--mass", "-M"), "mass matrix M (e.g. M.mtx)"),
     (("--damping",), "viscous damping matrix C (optional)"),
