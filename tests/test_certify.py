@@ -184,7 +184,9 @@ def test_chunked_certificate_equals_one_block(monkeypatch):
 
     80 ROM modes of a 1,188-DOF lattice: 3 chunks of residuals and 2 solve blocks.
     """
-    from partcb import certify, lattice_truss
+    from partcb import lattice_truss
+    from partcb.certify import bounds as certify_bounds
+    from partcb.certify import interior as certify_interior
 
     model = lattice_truss(12, 6, 6)
     part = metis_partition(model, 4)
@@ -195,8 +197,9 @@ def test_chunked_certificate_equals_one_block(monkeypatch):
 
     chunked = bounds()
     assert len(chunked["error_bound"]) > 64  # more than one solve block, 3 chunks
-    monkeypatch.setattr(certify, "CHUNK", 10_000)
-    monkeypatch.setattr(certify, "SOLVE_CHUNK", 10_000)
+    monkeypatch.setattr(certify_bounds, "CHUNK", 10_000)
+    monkeypatch.setattr(certify_bounds, "SOLVE_CHUNK", 10_000)
+    monkeypatch.setattr(certify_interior, "SOLVE_CHUNK", 10_000)
     whole = bounds()
     for key in ("error_bound", "linear_bound", "lower"):
         a, b = np.asarray(chunked[key]), np.asarray(whole[key])

@@ -107,7 +107,6 @@ def test_the_cycle_check_sees_a_cycle(monkeypatch):
 #: Modules known to be over the size limit, still to be cut into rooms (a new module, or
 #: one that is not listed here, must keep to the limit).
 OVERSIZED = {
-    "partcb.certify",
     "partcb.methods.budget",
     "partcb.metrics",
     "partcb.rom",

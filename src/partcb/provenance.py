@@ -186,8 +186,9 @@ def rom_summary(rom, *, times: Mapping[str, float] | None = None, memory: bool =
     str
         One line per item, in the order ``partcb reduce`` prints them.
     """
-    from .certify import SturmResult, certificate_summary
+    from .certify import SturmResult
     from .linalg import is_rigid
+    from .summaries import certificate_summary
 
     info = rom.info
     lines = []

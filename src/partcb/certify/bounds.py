@@ -1,0 +1,229 @@
+"""Certified bounds of Ritz values from their residuals in the ``K^-1`` norm.
+
+`ritz_residuals` makes the one solve per Ritz vector the bounds need; `ritz_bounds`
+turns it into the residual, cluster (Kahan) and quadratic (Kato-Temple) bounds listed in
+`partcb.certify`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+from ..errors import CertificateError
+from .interior import SOLVE_CHUNK, Interior, column_chunks
+
+__all__ = ["CHUNK", "RitzResiduals", "ritz_residuals", "ritz_bounds"]
+
+#: Columns per chunk of the certificate's N x k temporaries.
+CHUNK = 32
+
+
+def _abs_entries(A: sp.spmatrix) -> sp.csr_matrix:
+    """``|A|`` entrywise; a CSR ``A`` keeps its index arrays (only the values are new)."""
+    if getattr(A, "format", None) != "csr":
+        return abs(sp.csr_matrix(A))
+    return sp.csr_matrix((np.abs(A.data), A.indices, A.indptr), shape=A.shape, copy=False)
+
+
+def _clusters(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+    """Runs of consecutive intervals ``[lo_j, hi_j]`` (descending in j) that overlap."""
+    groups, start = [], 0
+    for j in range(1, lo.size):
+        if hi[j] < lo[j - 1]:  # disjoint from the run above it
+            groups.append(np.arange(start, j))
+            start = j
+    if lo.size:
+        groups.append(np.arange(start, lo.size))
+    return groups
+
+
+@dataclass(frozen=True)
+class RitzResiduals:
+    """What the bounds need of Ritz pairs (`ritz_residuals`).
+
+    Rayleigh quotients, round-off floors and the Gram matrix of the inverted-pencil
+    residuals in the ``K^-1`` norm.
+    """
+
+    theta: np.ndarray
+    sigma: float
+    rho: np.ndarray
+    floor: np.ndarray
+    G: np.ndarray
+
+
+def ritz_residuals(
+    theta: np.ndarray,
+    X: np.ndarray,
+    interior: Interior,
+    MX: np.ndarray | None = None,
+    V: np.ndarray | None = None,
+    Phi: np.ndarray | None = None,
+) -> RitzResiduals:
+    """The expensive part of `ritz_bounds` (one solve per Ritz vector), to reuse.
+
+    Parameters are those of `ritz_bounds`.
+
+    Returns
+    -------
+    RitzResiduals
+    """
+    theta = np.asarray(theta, dtype=float)
+    k = theta.size
+    sigma = interior.shift
+    if np.any(theta - sigma <= 0):
+        raise CertificateError("a Ritz value lies below the build's shift: K is indefinite")
+
+    def cols(J, solve=False):
+        # the Ritz vectors of chunk J, M times them, and (solve) K_sigma^-1 M X
+        XJ = X[:, J] if Phi is None else X @ Phi[:, J]
+        MXJ = interior.M @ XJ if MX is None else MX[:, J]
+        if not solve:
+            return XJ, MXJ, None
+        VJ = interior.solve(MXJ, interior_block=False)[0] if V is None else V[:, J]
+        return XJ, MXJ, VJ
+
+    # Column chunks: at 1e6 DOF and N_r = 100 every N x k array is 0.8 GB; the residual R
+    # is the only one held whole (for its Gram matrix with D), the solves are made chunk
+    # by chunk in the second pass.
+    # |K - sigma M| <= |K| + |sigma| |M| entrywise: the floor from the right side is a
+    # little larger (safe), and |K|, |M| share K's and M's index arrays (no copies)
+    Ka, Ma = _abs_entries(interior.K), _abs_entries(interior.M)
+    xMx, rho, floor = np.empty(k), np.empty(k), np.empty(k)
+    R = np.empty((interior.n, k), order="F")
+    for J in column_chunks(k, CHUNK):
+        XJ, MXJ, _ = cols(J)
+        KX = interior.K @ XJ - sigma * MXJ
+        # The quadratic bound is about the Rayleigh quotient of X; theta (from the dense
+        # reduced eigen-solve) may differ from it by round-off, which is added back below.
+        xMx[J] = np.einsum("ij,ij->j", XJ, MXJ)
+        rho[J] = np.einsum("ij,ij->j", XJ, KX) / xMx[J]
+        if np.any(rho[J] <= 0):
+            raise CertificateError("a Ritz vector has no positive energy: K is indefinite")
+        # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta itself
+        # is only known to a few ulps of that (dominant for low modes of stiff models).
+        Xa = np.abs(XJ)
+        MXa = Ma @ Xa
+        KXa = Ka @ Xa + abs(sigma) * MXa
+        floor[J] = (
+            16
+            * np.finfo(float).eps
+            * (
+                np.einsum("ij,ij->j", Xa, KXa) / (rho[J] * xMx[J])
+                + np.einsum("ij,ij->j", Xa, MXa) / xMx[J]
+            )
+        )
+        del Xa, MXa, KXa
+        # the inverted-pencil residual x sqrt(th)
+        R[:, J] = MXJ / np.sqrt(xMx[J]) - KX * (1.0 / rho[J] / np.sqrt(xMx[J]))
+        del KX
+    del Ka, Ma
+    mu = 1.0 / rho
+    G = np.empty((k, k))
+    # solve-sized chunks here: an out-of-core factor is read from disk once per solve
+    for J in column_chunks(k, SOLVE_CHUNK):
+        XJ, _, VJ = cols(J, solve=True)
+        D = (VJ - XJ * mu[J]) / np.sqrt(xMx[J])  # K_sigma^-1 R: no big difference
+        G[:, J] = R.T @ D
+    del R
+    G = 0.5 * (G + G.T) / np.sqrt(np.outer(rho, rho))
+    return RitzResiduals(theta, sigma, rho, floor, G)
+
+
+def ritz_bounds(
+    theta: np.ndarray,
+    X: np.ndarray,
+    interior: Interior,
+    *,
+    MX: np.ndarray | None = None,
+    V: np.ndarray | None = None,
+    proved: tuple[int, float] | None = None,
+    Phi: np.ndarray | None = None,
+    residuals: RitzResiduals | None = None,
+) -> dict:
+    """Certified bounds of the Ritz values ``theta`` with M-orthonormal Ritz vectors ``X``.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (k,)
+        Ritz values of ``(K, M)``, ascending, ``X' K X = diag(theta)``.
+    X : ndarray, shape (N, k)
+        The Ritz vectors, ``X' M X = I``.
+    interior : Interior
+        The ``K^-1`` operator of the build.
+    MX, V : ndarray, optional
+        ``M X`` and ``K_sigma^-1 M X`` if already computed.
+    Phi : ndarray, shape (n, k), optional
+        Then ``X`` is a basis (N x n) and the Ritz vectors are ``X @ Phi``: they are formed
+        a chunk of columns at a time and never held whole (a large model's certificate).
+    residuals : RitzResiduals, optional
+        `ritz_residuals` of these pairs, already computed (bounds again with ``proved``
+        need no new solves).
+    proved : (n, sigma), optional
+        A passed Sturm count: exactly n exact eigenvalues lie below ``sigma``, so the
+        intervals of the lowest n Ritz values hold ``lambda_1 .. lambda_n`` and
+        ``lambda_{n+1} >= sigma``. The quadratic bounds of those n then use ``sigma`` as
+        the gap below them and are rigorous per index. Without it they take the gap to
+        the next Ritz value's interval, which assumes that no exact mode is missing
+        there (what the Sturm count would prove).
+
+    Returns
+    -------
+    dict
+        ``error_bound`` (relative bound of ``(theta_j - lambda_j) / lambda_j``; absolute
+        ``/ theta_max`` for rigid-body modes), ``linear_bound`` (the same from the residual
+        bound alone, valid without the index argument), ``lower`` (certified lower bound
+        of ``lambda_j``), ``eps`` (``||s_j||_{K^-1}``), ``rigid`` (bool mask).
+    """
+    theta = np.asarray(theta, dtype=float)
+    if theta.size == 0:
+        z = np.zeros(0)
+        return {"error_bound": z, "linear_bound": z, "lower": z, "eps": z, "rigid": z > 0}
+    r = residuals or ritz_residuals(theta, X, interior, MX, V, Phi)
+    theta, sigma, G, floor = r.theta, r.sigma, r.G, r.floor
+    k = theta.size
+    th = r.rho
+    mu = 1.0 / th
+    eps = np.sqrt(np.clip(np.diag(G), 0.0, None))
+    lo, hi = mu - eps, mu + eps
+    e = np.empty(k)
+    e_lin = np.empty(k)
+    groups = _clusters(lo, hi)
+    n_pr, sig_pr = proved if proved is not None else (0, None)
+    for c, idx in enumerate(groups):
+        # Kahan: the block residual norm bounds every member of a cluster
+        eps_c = float(np.sqrt(max(sla.eigvalsh(G[np.ix_(idx, idx)])[-1], 0.0)))
+        e_lin[idx] = eps_c
+        # gaps to the neighbouring clusters' intervals (mu descends as j ascends)
+        up = np.inf if c == 0 else lo[groups[c - 1]].min() - mu[idx].max()
+        if idx.min() < n_pr <= idx.max():
+            down = -np.inf  # the proof ends inside the cluster: no gap known
+        elif idx.max() == n_pr - 1:
+            down = mu[idx].min() - 1.0 / (sig_pr - sigma)  # lambda_{n+1} >= sigma, proved
+        elif c + 1 < len(groups):
+            down = mu[idx].min() - hi[groups[c + 1]].max()
+        else:
+            down = -np.inf  # the highest Ritz value: nothing proves a gap below it
+        gap = min(up, down)
+        e[idx] = min(eps_c, eps_c**2 / gap) if gap > 0 else eps_c
+    out = {}
+    for key, ee in (("error_bound", e), ("linear_bound", e_lin)):
+        # certified lower bound of lambda_j: from the Rayleigh quotient, less round-off
+        lower = (1.0 / (mu + ee)) * (1 - floor) + sigma - np.abs(theta - sigma - th)
+        absolute = theta - lower
+        # where no positive lower bound is proved (rigid-body modes) the bound is absolute,
+        # relative to the largest reduced eigenvalue
+        rigid = lower <= 0
+        rel = np.empty(k)
+        rel[~rigid] = absolute[~rigid] / lower[~rigid]
+        rel[rigid] = absolute[rigid] / float(np.abs(theta).max())
+        out[key] = rel
+        if key == "error_bound":
+            out["lower"] = lower
+            out["rigid"] = rigid
+    out["eps"] = eps
+    return out
