@@ -109,7 +109,6 @@ def test_the_cycle_check_sees_a_cycle(monkeypatch):
 OVERSIZED = {
     "partcb.methods.budget",
     "partcb.metrics",
-    "partcb.rom",
 }
 
 #: Most lines a module of the package may have ("one concept per module").
