@@ -108,7 +108,6 @@ def test_the_cycle_check_sees_a_cycle(monkeypatch):
 #: one that is not listed here, must keep to the limit).
 OVERSIZED = {
     "partcb.methods.budget",
-    "partcb.metrics",
 }
 
 #: Most lines a module of the package may have ("one concept per module").
