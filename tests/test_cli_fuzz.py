@@ -375,11 +375,11 @@ def test_a_reused_out_folder_keeps_no_stale_figures(files):
 def test_stage_times_are_true(files, monkeypatch):
     import time
 
-    import partcb.methods.budget as budget_mod
+    import partcb.methods.budget_eigs as eigs_mod
     from partcb import reduce
     from partcb.partition import metis_partition
 
-    solve = budget_mod.subdomain_eig
+    solve = eigs_mod.subdomain_eig
     calls = []
 
     def slow(*args, **kwargs):  # each fixed-interface eigen-solve takes >= 0.2 s
@@ -387,7 +387,7 @@ def test_stage_times_are_true(files, monkeypatch):
         time.sleep(0.2)
         return solve(*args, **kwargs)
 
-    monkeypatch.setattr(budget_mod, "subdomain_eig", slow)
+    monkeypatch.setattr(eigs_mod, "subdomain_eig", slow)
     model = random_model(N, seed=3)
     rom = reduce(model, partition=metis_partition(model, 2), n_modes=4, retained=[0, 5])
     times = rom.info["times_s"]

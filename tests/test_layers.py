@@ -106,9 +106,7 @@ def test_the_cycle_check_sees_a_cycle(monkeypatch):
 
 #: Modules known to be over the size limit, still to be cut into rooms (a new module, or
 #: one that is not listed here, must keep to the limit).
-OVERSIZED = {
-    "partcb.methods.budget",
-}
+OVERSIZED: set[str] = set()
 
 #: Most lines a module of the package may have ("one concept per module").
 MAX_LINES = 500

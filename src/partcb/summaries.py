@@ -1,14 +1,18 @@
 """One-line summaries of a reduction for the reports and ``partcb reduce``.
 
 Plain text from the records a reduction leaves (``ReducedModel.error_bound`` and
-``info``): nothing is computed here.
+``info``: its certificate, refinement, Sturm count and mode budget); nothing is computed
+here.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 
-__all__ = ["certificate_summary"]
+__all__ = ["certificate_summary", "format_budget"]
 
 
 def certificate_summary(
@@ -60,3 +64,41 @@ def certificate_summary(
             + f", largest bound {eb[:n].max():.1e}"
         )
     return head + f"; all {eb.size}: <= {eb.max():.1e}"
+
+
+def format_budget(budget: Any) -> str:
+    """One or two lines saying which rule chose which modes (for reports).
+
+    Takes a `partcb.methods.budget.ModeBudget` or its `ModeBudget.to_dict` (as in
+    ``ReducedModel.info["budget"]``).
+    """
+    # told from its dict without the ModeBudget class: `partcb.methods.budget` re-exports
+    # this function, so importing from it here would close an import cycle
+    b = budget if isinstance(budget, Mapping) else budget.to_dict()
+    counts = ", ".join(map(str, b["n_modes"]))
+    if b["rule"] == "explicit":
+        head = f"mode budget (explicit): n_iq = {counts} (total {b['total']})"
+    elif b["rule"] == "krylov":
+        head = (
+            f"mode budget: {b['total']} modal columns of the full pencil, no "
+            "fixed-interface eigen-solve (every solve through the K_oo factor)"
+        )
+    elif b["rule"] == "total":
+        head = (
+            f"mode budget (total {b['requested']}, lowest fixed-interface modes over all "
+            "subdomains, common cut-off "
+            + ("none" if b["cutoff_hz"] is None else f"{b['cutoff_hz']:.4g} Hz")
+            + f"): n_iq = {counts}"
+        )
+    else:
+        head = (
+            f"mode budget (band: fixed-interface modes below {b['factor']:g} x "
+            f"{b['fmax_hz']:g} Hz = {b['factor'] * b['fmax_hz']:.4g} Hz): n_iq = {counts} "
+            f"(total {b['total']})"
+        )
+        if b["capped"]:
+            head += (
+                f"\n  capped at max_modes = {b['requested']}: cut lowered to "
+                f"{b['cutoff_hz']:.4g} Hz"
+            )
+    return head

@@ -250,11 +250,11 @@ def _reduce_run(args: argparse.Namespace, stages: Stages):
     from ..io import save_rom
     from ..linalg import out_of_core
     from ..methods import reduce
-    from ..methods.budget import format_budget
     from ..methods.plan import choose_defaults
     from ..model import retained_dofs
     from ..partition import format_partition_report, partition_report
     from ..provenance import collocated, factorization_line, io_summary, provenance
+    from ..summaries import format_budget
 
     req = _request(args)
     times: dict[str, float] = {}

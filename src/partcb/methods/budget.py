@@ -10,9 +10,10 @@ Three rules, each returning a `ModeBudget` that says which rule chose what:
 - `budget_band`: every fixed-interface mode below ``factor * f_max`` (the usual
   Craig-Bampton rule), with an optional total cap.
 
-The automatic rules solve the subdomain eigenproblems; the modes they keep are
-returned in `ModeBudget.modes` so that `partcb.methods.partitioned.partitioned_basis`
-(``subdomain_modes=``) does not solve them again.
+The automatic rules solve the subdomain eigenproblems (`partcb.methods.budget_eigs`);
+the modes they keep are returned in `ModeBudget.modes` so that
+`partcb.methods.partitioned.partitioned_basis` (``subdomain_modes=``) does not solve them
+again. The report line of a budget is `partcb.summaries.format_budget`.
 """
 
 from __future__ import annotations
@@ -26,12 +27,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ModelError
-from ..linalg import eigen, factorize, spectrum
+from ..linalg import eigen, factorize
 from ..model import StructuralModel, retained_dofs
 from ..partition import Partition
 from ..refine import DEFAULT_MAX_STEPS
 from ..rom import Basis
-from .partitioned import SubdomainModes, partitioned_basis, subdomain_eig
+from ..summaries import format_budget
+from .budget_eigs import SubdomainEigs, mode_capacity, subdomain_blocks
+from .partitioned import SubdomainModes, partitioned_basis
 
 __all__ = [
     "DEFAULT_FMAX_FACTOR",
@@ -111,21 +114,6 @@ class ModeBudget:
         }
 
 
-def _blocks(model: StructuralModel, partition: Partition, retained: np.ndarray):
-    """Ordinary and retained DOF of every subdomain, as `fixed_interface_modes` splits them."""
-    if partition.n_dof != model.n_dof:
-        raise ModelError(
-            f"the partition covers {partition.n_dof} DOF but the model has {model.n_dof}"
-        )
-    is_s = np.zeros(model.n_dof, dtype=bool)
-    is_s[np.asarray(retained, dtype=np.int64)] = True
-    out = []
-    for i in range(partition.n_subdomains):
-        d = partition.dofs(i)
-        out.append((d[~is_s[d]], d[is_s[d]]))
-    return out
-
-
 def budget_explicit(
     model: StructuralModel, partition: Partition, retained: np.ndarray, n_modes: Sequence[int]
 ) -> ModeBudget:
@@ -145,11 +133,11 @@ def budget_explicit(
     ModeBudget
         ``rule="explicit"``, no eigen data (`partitioned_basis` computes it).
     """
-    blocks = _blocks(model, partition, retained)
+    blocks = subdomain_blocks(model, partition, retained)
     n_modes = tuple(int(n) for n in n_modes)
     if len(n_modes) != len(blocks):
         raise ModelError(f"{len(n_modes)} mode counts given for {len(blocks)} subdomains")
-    cap = _capacity(model, blocks)
+    cap = mode_capacity(model, blocks)
     for i, (n, c) in enumerate(zip(n_modes, cap, strict=True)):
         if n < 0 or n > c:
             have = _dofs_text(c, blocks[i][0].size)
@@ -157,74 +145,10 @@ def budget_explicit(
     return ModeBudget(n_modes, "explicit", n_ordinary=tuple(cap))
 
 
-def _capacity(model: StructuralModel, blocks) -> list[int]:
-    """Most fixed-interface modes of each subdomain: its ordinary DOF that carry mass.
-
-    A massless DOF (no row in ``m_i^o``) has no finite frequency, so it adds no mode.
-    """
-    return [spectrum.n_massive(model.M[o][:, o]) for o, _ in blocks]
-
-
 def _dofs_text(n_massive: int, n: int) -> str:
     if n_massive == n:
         return f"{n} ordinary DOF"
     return f"{n} ordinary DOF, {n_massive} of them with mass"
-
-
-class _Eig:
-    """Lowest fixed-interface modes of every subdomain, computed on demand and grown."""
-
-    def __init__(self, model, blocks, solver, executor, progress):
-        self.model, self.blocks = model, blocks
-        self.solver, self.executor, self.progress = solver, executor, progress
-        self.n_o = _capacity(model, blocks)
-        self.res: list[tuple[np.ndarray, np.ndarray]] = [
-            (np.zeros(0), np.zeros((o.size, 0))) for o, _ in blocks
-        ]
-
-    def ensure(self, counts: Sequence[int]) -> None:
-        """Make sure subdomain i has at least ``counts[i]`` modes (capped by its size)."""
-        todo = [
-            (i, min(int(k), self.n_o[i]))
-            for i, k in enumerate(counts)
-            if min(int(k), self.n_o[i]) > self.res[i][0].size
-        ]
-        if not todo:
-            return
-        K, M = self.model.K, self.model.M
-        args = [
-            (K[self.blocks[i][0]][:, self.blocks[i][0]], M[self.blocks[i][0]][:, self.blocks[i][0]])
-            for i, _ in todo
-        ]
-        if self.executor is None:
-            it = (
-                subdomain_eig(Ki, Mi, k, self.solver, 0.0)
-                for (Ki, Mi), (_, k) in zip(args, todo, strict=True)
-            )
-            if self.progress is not None:
-                it = self.progress(it, total=len(todo), desc="subdomain modes")
-            results = list(it)
-        else:
-            results = list(
-                self.executor.map(
-                    subdomain_eig,
-                    [a[0] for a in args],
-                    [a[1] for a in args],
-                    [k for _, k in todo],
-                    [self.solver] * len(todo),
-                    [0.0] * len(todo),
-                )
-            )
-        for (i, _), r in zip(todo, results, strict=True):
-            self.res[i] = r
-
-    def modes(self, n_modes: Sequence[int]) -> tuple[SubdomainModes, ...]:
-        out = []
-        for i, n in enumerate(n_modes):
-            w, V = self.res[i]
-            o, s = self.blocks[i]
-            out.append(SubdomainModes(i, o, s, w[:n].copy(), V[:, :n].copy()))
-        return tuple(out)
 
 
 def _dense_first(n_o: Sequence[int], guess: Sequence[int]) -> list[int]:
@@ -288,8 +212,8 @@ def budget_total(
         ``rule="total"``, ``cutoff_hz`` the highest kept frequency, with the modes.
     """
     total = int(total)
-    blocks = _blocks(model, partition, retained)
-    n_o = _capacity(model, blocks)
+    blocks = subdomain_blocks(model, partition, retained)
+    n_o = mode_capacity(model, blocks)
     if total < 0:
         raise ModelError(f"the number of modes must be non-negative, got {total}")
     if total > sum(n_o):
@@ -298,7 +222,7 @@ def budget_total(
             "in all "
             f"({', '.join(map(str, n_o))})"
         )
-    eig = _Eig(model, blocks, solver, executor, progress)
+    eig = SubdomainEigs(model, blocks, solver, executor, progress)
     share = math.ceil(1.5 * total / len(blocks)) + 2
     k = _dense_first(n_o, [min(share, total) for _ in n_o])
     while True:
@@ -370,10 +294,10 @@ def budget_band(
         raise ModelError(f"max_modes must be non-negative, got {max_modes}")
     cut_hz = factor * fmax_hz
     w_cut = (2 * np.pi * cut_hz) ** 2
-    blocks = _blocks(model, partition, retained)
-    n_o = _capacity(model, blocks)
+    blocks = subdomain_blocks(model, partition, retained)
+    n_o = mode_capacity(model, blocks)
     limit = [n if max_modes is None else min(n, int(max_modes)) for n in n_o]
-    eig = _Eig(model, blocks, solver, executor, progress)
+    eig = SubdomainEigs(model, blocks, solver, executor, progress)
     k = _dense_first(n_o, [min(8, lim) for lim in limit])
     while True:
         eig.ensure(k)
@@ -407,41 +331,6 @@ def budget_band(
         n_ordinary=tuple(n_o),
         modes=eig.modes(n_modes),
     )
-
-
-def format_budget(budget: ModeBudget | dict) -> str:
-    """One or two lines saying which rule chose which modes (for reports).
-
-    Takes a `ModeBudget` or its `ModeBudget.to_dict` (as in ``ReducedModel.info["budget"]``).
-    """
-    b = budget.to_dict() if isinstance(budget, ModeBudget) else budget
-    counts = ", ".join(map(str, b["n_modes"]))
-    if b["rule"] == "explicit":
-        head = f"mode budget (explicit): n_iq = {counts} (total {b['total']})"
-    elif b["rule"] == "krylov":
-        head = (
-            f"mode budget: {b['total']} modal columns of the full pencil, no "
-            "fixed-interface eigen-solve (every solve through the K_oo factor)"
-        )
-    elif b["rule"] == "total":
-        head = (
-            f"mode budget (total {b['requested']}, lowest fixed-interface modes over all "
-            "subdomains, common cut-off "
-            + ("none" if b["cutoff_hz"] is None else f"{b['cutoff_hz']:.4g} Hz")
-            + f"): n_iq = {counts}"
-        )
-    else:
-        head = (
-            f"mode budget (band: fixed-interface modes below {b['factor']:g} x "
-            f"{b['fmax_hz']:g} Hz = {b['factor'] * b['fmax_hz']:.4g} Hz): n_iq = {counts} "
-            f"(total {b['total']})"
-        )
-        if b["capped"]:
-            head += (
-                f"\n  capped at max_modes = {b['requested']}: cut lowered to "
-                f"{b['cutoff_hz']:.4g} Hz"
-            )
-    return head
 
 
 def mode_budget(
