@@ -9,6 +9,9 @@ peak memory is its own), factorization inside every timing:
   shift-invert Lanczos ``eigsh(K, k, M, sigma=0, OPinv=<the factor>)`` with the
   eigenvectors and the default tolerance, and the static correction ``K^-1 B0``
   M-orthonormalised against the modes (the ``modal_static`` ROM, N_r = k + p);
+- with ``--rival-one-thread`` also the same rival with numpy's OpenBLAS on one thread
+  (threadpoolctl), as partcb runs its dense products: beside MKL's solver threads, which
+  spin between solves, two OpenBLAS threads on a 2-core machine slow both down;
 - **LOBPCG**: scipy's ``lobpcg`` on ``(K, M)`` with the same factor of K as the
   preconditioner, a block of k + max(8, k/2), default tolerance (up to ``--lobpcg-max-k``);
 - **partcb**: the default path exactly as ``partcb reduce --model m.npz --target-modes k
@@ -60,20 +63,25 @@ def stage_reference(n_dof, k, solver):
     return {"omega2": np.sort(w).tolist()}
 
 
-def stage_eigsh(n_dof, k, solver):
+def stage_eigsh(n_dof, k, solver, one_thread=False):
+    import contextlib
+
     import scipy.sparse.linalg as spla
 
-    from partcb.linalg import factorize
+    from partcb.linalg import dense_one_thread, factorize
     from partcb.methods.modal import _m_orthonormalise
 
     model = _setup(n_dof, solver)
+    # one_thread: the rival as a user who knows to keep OpenBLAS off MKL's cores
+    threads = dense_one_thread() if one_thread else contextlib.nullcontext()
     t0 = time.perf_counter()
-    F = factorize(model.K, solver=solver, name="K")
-    t_factor = time.perf_counter() - t0
-    w, V = spla.eigsh(model.K, k=k, M=model.M, sigma=0, OPinv=F.linear_operator())
-    order = np.argsort(w)
-    w, V = w[order], V[:, order]
-    X = _m_orthonormalise(F.solve(model.B0.toarray()), model.M, V)  # static correction
+    with threads:
+        F = factorize(model.K, solver=solver, name="K")
+        t_factor = time.perf_counter() - t0
+        w, V = spla.eigsh(model.K, k=k, M=model.M, sigma=0, OPinv=F.linear_operator())
+        order = np.argsort(w)
+        w, V = w[order], V[:, order]
+        X = _m_orthonormalise(F.solve(model.B0.toarray()), model.M, V)  # static correction
     t = time.perf_counter() - t0
     return {
         "t": t,
@@ -166,6 +174,9 @@ def bench(n_dof, ks, args) -> list[dict]:
             ref = rivals[k]["omega2"]
     for k in ks:
         r = rivals[k]
+        r1 = None
+        if args.rival_one_thread:
+            r1 = scaling.run_child(stage_eigsh, (n_dof, k, args.solver, True), args.timeout)
         lob = None
         if k <= args.lobpcg_max_k:
             lob = scaling.run_child(stage_lobpcg, (n_dof, k, args.solver), args.timeout)
@@ -184,6 +195,8 @@ def bench(n_dof, ks, args) -> list[dict]:
             "err_lobpcg": None if lob is None else _err(lob["omega2"], ref, k),
             "err_partcb": None if p is None else _err(p["omega2"], ref, k),
             "ratio": None if p is None else p["t"] / r["t"],
+            "eigsh_1t": r1,
+            "ratio_1t": None if p is None or r1 is None else p["t"] / r1["t"],
             "mem_ratio": None if p is None else p["peak_mb"] / r["peak_mb"],
             "loadavg": os.getloadavg()[0],
         }
@@ -195,8 +208,8 @@ def bench(n_dof, ks, args) -> list[dict]:
 HEAD = (
     "| N | k | eigsh+static s | err | N_r | peak MB | LOBPCG s | err | **partcb s** | err | "
     "bound | N_r (certified) | steps, start | peak MB | **partcb / eigsh** | memory ratio "
-    "| load |\n"
-    "|" + "---|" * 17
+    "| eigsh+static, 1 BLAS thread s | partcb / that | load |\n"
+    "|" + "---|" * 19
 )
 
 
@@ -215,7 +228,9 @@ def row(r) -> str:
         f"| {_f(p and p['steps'], '{}')} {'' if p is None else p['start']}"
         f"{'' if p is None or not (p['slices'] or 0) > 1 else ' x' + str(p['slices'])} "
         f"| {_f(p and p['peak_mb'], '{:.0f}')} "
-        f"| **{_f(r['ratio'])}** | {_f(r['mem_ratio'])} | {r['loadavg']:.1f} |"
+        f"| **{_f(r['ratio'])}** | {_f(r['mem_ratio'])} "
+        f"| {_f(r.get('eigsh_1t') and r['eigsh_1t']['t'])} | {_f(r.get('ratio_1t'))} "
+        f"| {r['loadavg']:.1f} |"
     )
 
 
@@ -234,6 +249,11 @@ def main(argv=None) -> int:
         "--slice-modes", type=int, default=None,
         help="modes per spectrum slice of partcb's Lanczos (default: the library's; a "
         "large number turns slicing off)",
+    )  # fmt: skip
+    p.add_argument(
+        "--rival-one-thread", action="store_true",
+        help="also run eigsh + static with numpy's OpenBLAS on one thread (threadpoolctl), "
+        "as partcb runs its dense products beside MKL's solver threads",
     )  # fmt: skip
     p.add_argument("--lobpcg-max-k", type=int, default=100, help="largest k for LOBPCG")
     p.add_argument(
