@@ -278,13 +278,17 @@ class StructuralModel:
     @property
     def labels(self) -> tuple[str, ...]:
         """DOF labels ``"node:DIR"``; the index as a string where unknown."""
-        if self.dof_nodes is None:
-            return tuple(str(i) for i in range(self.n_dof))
-        dirs = self.dof_dirs or ("",) * self.n_dof
-        return tuple(
-            f"{nd}:{d}" if nd >= 0 else str(i)
-            for i, (nd, d) in enumerate(zip(self.dof_nodes, dirs, strict=True))
-        )
+        return self.dof_labels(range(self.n_dof))
+
+    def dof_labels(self, dofs: Iterable[int]) -> tuple[str, ...]:
+        """The labels of some DOF (`labels` of those only: no string for every DOF)."""
+        out = []
+        for i in dofs:
+            i = int(i)
+            nd = -1 if self.dof_nodes is None else int(self.dof_nodes[i])
+            d = self.dof_dirs[i] if self.dof_dirs else ""
+            out.append(f"{nd}:{d}" if nd >= 0 else str(i))
+        return tuple(out)
 
     def with_(self, **changes) -> StructuralModel:
         """Return a validated copy with some fields replaced."""

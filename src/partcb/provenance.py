@@ -58,8 +58,7 @@ def io_summary(
         defaults, not given by the user (said, so that nobody mistakes them for data).
     """
     retained = np.asarray(retained)
-    labels = model.labels
-    shown = ", ".join(labels[i] for i in retained[:12]) + (" ..." if retained.size > 12 else "")
+    shown = ", ".join(model.dof_labels(retained[:12])) + (" ..." if retained.size > 12 else "")
     return (
         f"model {model.name}: {model.n_dof} DOF, {model.n_inputs} inputs"
         + (" (unit forces at the retained DOF)" if default_inputs else "")

@@ -168,7 +168,6 @@ def project(
         }
         times["certify"] = time.perf_counter() - t2
     info["times_s"] = times
-    labels = model.labels
     return ReducedModel(
         method=method,
         omega2=w,
@@ -181,7 +180,7 @@ def project(
         C_red=C_red,
         T=T if keep_T else None,
         retained=basis.retained,
-        labels=tuple(labels[i] for i in basis.retained),
+        labels=model.dof_labels(basis.retained),
         n_full=model.n_dof,
         info=info,
         error_bound=error_bound,
