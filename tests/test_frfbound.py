@@ -16,6 +16,7 @@ from partcb.frfbound import (
     residual_data,
     rho_global,
 )
+from partcb.frfgalerkin import spectral_split
 from partcb.frfmisfit import misfit_gram_term, residual_bounds
 from partcb.linalg import dense_modes
 from partcb.methods import reduce
@@ -123,10 +124,10 @@ def test_frf_bound_covers_the_paper_truss_and_is_tight():
         medians[tol] = float(np.median(fb.bound[above] / true[above]))
         assert fb.sturm is not None and fb.sturm["passed"]
     assert medians[0] <= 10
-    # refined: the residuals are 1e-10, the bound is then the ROM's damping misfit on
-    # its unrefined top modes (measured 16x the true error; 40x with the entrywise bound
-    # of the misfit)
-    assert medians[1e-10] <= 18
+    # refined: the residuals are 1e-10 but for the damping misfit of the unrefined top
+    # modes, which lies above the Sturm shift (measured 6.4x the true error; 16x with one
+    # spectral factor for the whole spectrum)
+    assert medians[1e-10] <= 10
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
@@ -190,6 +191,73 @@ def test_split_residual_bound_covers_the_dense_residual(noise):
         r = model.B0.toarray() - A @ X @ Yp[k]
         true = np.sqrt(np.real(np.einsum("ij,ij->j", r.conj(), np.linalg.solve(Kd, r))))
         assert np.all(true <= (a_p + f_p + m_p)[k] * (1 + 1e-9) + 1e-14)
+
+
+def _dense_residuals(model, rom, d, w, xi, ab):
+    """The exact residuals' primal-dual term and K^-1 norms, from the dense model."""
+    Kd, Md = model.K.toarray(), model.M.toarray()
+    lam, Phi = dense_modes(Kd, Md)
+    Cd = Md @ Phi @ np.diag(2 * xi * np.sqrt(lam)) @ Phi.T @ Md + ab[0] * Md + ab[1] * Kd
+    X = np.asarray(rom.T) @ rom.Phi
+    cr = 2 * xi * np.sqrt(d.theta) + ab[0] + ab[1] * d.theta
+    dr = d.theta[None] - w[:, None] ** 2 + 1j * w[:, None] * cr[None]
+    Yp, Zd = d.g[None] / dr[:, :, None], d.c1.T[None] / dr[:, :, None]
+    pd, n_p, n_d = [], [], []
+    for k, wk in enumerate(w):
+        A = Kd - wk**2 * Md + 1j * wk * Cd
+        rp = model.B0.toarray() - A @ X @ Yp[k]
+        rd = model.S1.T.toarray() - A @ X @ Zd[k]
+        pd.append(np.abs(rd.T @ np.linalg.solve(A, rp)))
+        n_p.append(np.sqrt(np.real(np.einsum("ij,ij->j", rp.conj(), np.linalg.solve(Kd, rp)))))
+        n_d.append(np.sqrt(np.real(np.einsum("ij,ij->j", rd.conj(), np.linalg.solve(Kd, rd)))))
+    return Yp, Zd, np.array(pd), np.array(n_p), np.array(n_d)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(16, 36),
+    tol=st.sampled_from([0, 1e-4, 1e-8, 1e-12]),
+    xi=st.sampled_from([0.002, 0.02, 0.1]),
+    rayleigh=st.booleans(),
+    clustered=st.booleans(),
+)
+def test_spectral_split_bounds_the_exact_primal_dual_term(seed, n, tol, xi, rayleigh, clustered):
+    # the split at the Sturm shift, given the exact residual norms, bounds the exact
+    # r_d' A^-1 r_p (refined and unrefined partitioned bases, close and double modes)
+    model = random_model(n, seed=seed, n_in=2)
+    if clustered:
+        model = _clustered(model)
+    ab = (0.0, 0.0)
+    if rayleigh:
+        lam1 = dense_modes(model.K.toarray(), model.M.toarray(), 1)[0][0]
+        ab = (1e-3 * np.sqrt(lam1), 1e-3 / np.sqrt(lam1))
+        model = model.with_(C=ab[0] * model.M + ab[1] * model.K)
+    part = Partition((np.arange(model.n_dof) * 2) // model.n_dof)
+    m = max(2, model.n_dof // 6)
+    rom = reduce(model, partition=part, n_modes=[m, m], tol=tol)
+    d = residual_data(model, rom, xi=xi)
+    top = np.sqrt(rom.omega2[-1])
+    w = np.concatenate([[0.0], np.linspace(0.03, 1.3, 25) * top, np.sqrt(rom.omega2[:6])])
+    Yp, Zd, pd, n_p, n_d = _dense_residuals(model, rom, d, w, xi, ab)
+    split = spectral_split(d, w, Yp, Zd, n_p, n_d)
+    assert np.all(pd <= split * (1 + 1e-9) + 1e-13 * np.abs(d.c1).max() * np.abs(d.g).max())
+
+
+def test_spectral_split_is_active_for_a_refined_basis():
+    # refined modes below the Sturm shift: their resonances no longer multiply the residual
+    model = random_model(40, seed=11, n_in=2)
+    part = Partition((np.arange(40) * 2) // 40)
+    rom = reduce(model, partition=part, n_modes=[6, 6], tol=1e-10)
+    xi = 0.02
+    d = residual_data(model, rom, xi=xi)
+    assert d.spectrum.sigma is not None
+    w = np.linspace(0.05, 1.0, 40) * np.sqrt(d.spectrum.sigma)
+    Yp, Zd, pd, n_p, n_d = _dense_residuals(model, rom, d, w, xi, (0.0, 0.0))
+    split = spectral_split(d, w, Yp, Zd, n_p, n_d)
+    plain = d.rho(w)[:, None, None] * n_d[:, :, None] * n_p[:, None, :]
+    assert np.all(pd <= split * (1 + 1e-9))
+    assert np.median(split / plain) < 0.5
 
 
 def test_balanced_truncation_hankel_bound():

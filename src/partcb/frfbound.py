@@ -134,11 +134,20 @@ class ResidualData:
 
     def rho(self, omega: np.ndarray) -> np.ndarray:
         """Certified ``max_j lambda_j / |d_j(w)|`` over the exact spectrum at each ``w``."""
+        return np.maximum(*self.rho_parts(omega))
+
+    def rho_parts(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``max_j lambda_j / |d_j(w)|`` over the Sturm-proved modes and over the rest.
+
+        The first is taken over the ``n`` exact modes below the Sturm shift ``sigma``
+        (their certified intervals; 0 where nothing is proved), the second over every
+        exact mode with ``lambda >= sigma``; both are at most the global bound.
+        """
         w = np.asarray(omega, dtype=float)
         g = rho_global(self.xi_min)
         sp_ = self.spectrum
         if sp_.sigma is None:
-            return np.full(w.shape, g)
+            return np.zeros(w.shape), np.full(w.shape, g)
         w2 = w[:, None] ** 2
         lo, hi = sp_.lower[None, :], sp_.upper[None, :]
         # lambda in [lo, hi]: lambda <= hi, |d|^2 >= dist(w^2, [lo, hi])^2 + w^2 c(lo)^2
@@ -149,7 +158,7 @@ class ResidualData:
             # lambda >= sigma > w^2: lambda / |lambda - w^2| is largest at sigma
             s = sp_.sigma
             r_tail = np.where(w**2 < s, s / (s - w**2), np.inf)
-        return np.minimum(np.maximum(r_int, r_tail), g)
+        return np.minimum(r_int, g), np.minimum(r_tail, g)
 
 
 @dataclass(frozen=True, eq=False)

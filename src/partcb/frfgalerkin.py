@@ -11,7 +11,7 @@ import numpy as np
 
 from .frfmisfit import ROUNDOFF, misfit_gram_term, residual_bounds
 
-__all__ = ["galerkin_bound"]
+__all__ = ["galerkin_bound", "spectral_split"]
 
 
 def galerkin_bound(d, omega: np.ndarray):
@@ -61,10 +61,93 @@ def galerkin_bound(d, omega: np.ndarray):
     if d.E is not None:
         t = np.minimum(t, misfit_gram_term(d, w, Yp, Zd, cauchy))
     rho = d.rho(w)
-    r = rho[:, None, None]
-    main = r * (a_d[:, :, None] + m_d[:, :, None]) * (a_p[:, None, :] + m_p[:, None, :]) + t
-    full = r * (a_d + f_d + m_d)[:, :, None] * (a_p + f_p + m_p)[:, None, :] + t
+    main = spectral_split(d, w, Yp, Zd, a_p + m_p, a_d + m_d, roundoff=False) + t
+    full = spectral_split(d, w, Yp, Zd, a_p + f_p + m_p, a_d + f_d + m_d) + t
     # the ROM's own FRF is known to a few ulps of its modal sum
     absum = np.einsum("wqn,wnp->wqp", np.abs(c_out), np.abs(Yp))
     floor = (full - main) + ROUNDOFF * th.size * absum
     return main + floor, floor, G_r, rho
+
+
+def spectral_split(
+    d,
+    w: np.ndarray,
+    Yp: np.ndarray,
+    Zd: np.ndarray,
+    n_p: np.ndarray,
+    n_d: np.ndarray,
+    *,
+    roundoff: bool = True,
+) -> np.ndarray:
+    """``|r_d' A^-1 r_p|`` bounded with the exact spectrum split at the Sturm shift ``sigma``.
+
+    Parameters
+    ----------
+    d : ResidualData
+    w : ndarray, shape (n_w,)
+    Yp, Zd : ndarray, shape (n_w, N_r, p), (n_w, N_r, q)
+        The ROM's primal and dual solutions in its modal coordinates.
+    n_p, n_d : ndarray, shape (n_w, p), (n_w, q)
+        Upper bounds of ``||r_p||_{K^-1}`` and ``||r_d||_{K^-1}``.
+    roundoff : bool
+        Include the round-off of the computed ROM quantities (False: the exact-arithmetic
+        part, for the split of a bound into its main part and its floor).
+
+    Returns
+    -------
+    ndarray, shape (n_w, q, p)
+
+    Notes
+    -----
+    In the exact modes ``r_d' A^-1 r_p = sum_j (phi_j' r_d)(phi_j' r_p) / d_j``: the ``n``
+    modes below ``sigma`` contribute at most ``rho_lo l_d l_p``, the others
+    ``rho_hi n_d n_p``, where ``l = ||P_n K^-1 r||_K`` is the residual's part in the exact
+    modes below ``sigma`` (``P_n`` their spectral projector). With ``Q`` the K-orthogonal
+    projector onto the first ``n`` Ritz vectors ``X_n``,
+
+        l <= ||Q K^-1 r||_K + ||P_n (1 - Q)||_K ||r||_{K^-1}
+          = ||Theta_n^-1/2 X_n' r|| + s ||r||_{K^-1},
+
+    and ``X_n' r_p = -i w D_n y`` exactly (the Galerkin defect of partcb's damping rule,
+    bounded entrywise: ``|D_kl| <= 2 xi e_k e_l / (sqrt(theta_k) + sqrt(theta_l))``).
+    ``s`` is the sine of the largest angle between the equal-dimensional spaces
+    ``range(P_n)`` and ``span(X_n)``, so ``s = ||(1 - P_n) Q||_K <= sqrt(sum_k sigma^2
+    e_k^2 / (theta_k (sigma - theta_k)^2))`` (the exact-mode coefficients of ``x_k`` above
+    ``sigma`` are ``rho_kj / (lambda_j - theta_k)``, and ``lambda / (lambda - theta_k)``
+    is largest at ``sigma``). Where ``s >= 1`` or nothing is proved, the plain
+    ``max(rho_lo, rho_hi) n_d n_p`` is returned; else the smaller of the two.
+    """
+    rho_lo, rho_hi = d.rho_parts(w)
+    plain = np.maximum(rho_lo, rho_hi)[:, None, None] * n_d[:, :, None] * n_p[:, None, :]
+    sp_ = d.spectrum
+    n = sp_.lower.size
+    if sp_.sigma is None or n == 0:
+        return plain
+    th, sig = d.theta[:n], sp_.sigma
+    if np.any(th >= sig):
+        return plain
+    s = float(np.sqrt(np.sum(sig**2 * d.e[:n] ** 2 / (th * (sig - th) ** 2))))
+    if not s < 1:
+        return plain
+    isq = 1 / np.sqrt(th)
+    sq = np.sqrt(d.theta)
+    Bm = 2 * d.xi * np.outer(d.e[:n], d.e) / (sq[:n, None] + sq[None, :])
+    # the computed X_n is K-orthogonal to round-off: Q's norm is known to that much of ||r||
+    s = s + float(roundoff) * ROUNDOFF * d.theta.size
+
+    def low(V, norm):  # (n_w, N_r, k) ROM solutions -> bound of l per column
+        dy = np.einsum("nm,wmk->wnk", Bm, np.abs(V)) * isq[None, :, None]
+        out = w[:, None] * np.linalg.norm(dy, axis=1) + s * norm
+        if roundoff:  # X_n' r = g - d_r y - i w D y: the first two cancel to round-off
+            tm = d.theta.max()
+            big = tm + w**2 + w * (2 * d.xi * np.sqrt(tm) + d.a + d.b * tm)
+            mag = np.linalg.norm(np.abs(V), axis=1) * big[:, None]
+            out = out + 4 * ROUNDOFF * d.theta.size * isq.max() * mag
+        return out
+
+    l_p, l_d = low(Yp, n_p), low(Zd, n_d)
+    split = (
+        rho_hi[:, None, None] * n_d[:, :, None] * n_p[:, None, :]
+        + rho_lo[:, None, None] * l_d[:, :, None] * l_p[:, None, :]
+    )
+    return np.minimum(plain, split)
