@@ -5,30 +5,37 @@ from helpers import random_model
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from partcb.frfbound import residual_data
+from partcb.frfbound import residual_data, rho_global
 from partcb.lqg import LQGWeights, closed_loop, lqg_design
 from partcb.methods import reduce
 from partcb.metrics import reference
 from partcb.partition import Partition
-from partcb.smallgain import certify_loop, loop_transfer, small_gain_certificate
+from partcb.smallgain import (
+    _residual_systems,
+    _series,
+    certify_loop,
+    hinf_norm,
+    loop_transfer,
+    small_gain_certificate,
+)
 
 XI = 0.1
 
 
-def _setup(seed, method):
+def _setup(seed, method, xi=XI):
     model = random_model(20, seed=seed, n_in=1)
     if method == "modal_static":
         rom = reduce(model, "modal_static", n_modes=10)
     else:
         part = Partition((np.arange(20) * 2) // 20)
         rom = reduce(model, partition=part, n_modes=[5, 5], tol=method or 0)
-    return model, rom, reference(model, xi=XI)
+    return model, rom, reference(model, xi=xi)
 
 
-def _true_small_gain(model, rom, ref, K, L, omega):
+def _true_small_gain(model, rom, ref, K, L, omega, xi=XI):
     """``max_w sigma(G - G_r) sigma(R)`` on a grid, from the dense complete model."""
     A, B, C, _ = ref.ss
-    Ar, Br, Cr, _ = rom.state_space(XI)
+    Ar, Br, Cr, _ = rom.state_space(xi)
     RA, RB, RC, _ = loop_transfer(Ar, Br, Cr, K, L)
     out = 0.0
     for w in omega:
@@ -45,13 +52,14 @@ def _true_small_gain(model, rom, ref, K, L, omega):
     method=st.sampled_from([None, 1e-10, "modal_static"]),
     log_q=st.floats(-3, 2),
     log_r=st.floats(-1, 1),
+    xi=st.sampled_from([0.02, XI]),
 )
-def test_certified_loop_is_stable_on_the_complete_model(seed, method, log_q, log_r):
-    model, rom, ref = _setup(seed, method)
+def test_certified_loop_is_stable_on_the_complete_model(seed, method, log_q, log_r, xi):
+    model, rom, ref = _setup(seed, method, xi)
     w = LQGWeights(q_y=10**log_q, r_u=10**log_r)
-    ss = rom.state_space(XI)
+    ss = rom.state_space(xi)
     K, L = lqg_design(ss[0], ss[1], ss[2], w, ref.g0)
-    cert = small_gain_certificate(ss, K, L, data=residual_data(model, rom, xi=XI))
+    cert = small_gain_certificate(ss, K, L, data=residual_data(model, rom, xi=xi))
     A_cl, _, _ = closed_loop(ref.ss[:3], ss[:3], K, L, w, ref.g0)
     stable = np.linalg.eigvals(A_cl).real.max() < 0
     if cert["certified_stable"]:
@@ -59,7 +67,8 @@ def test_certified_loop_is_stable_on_the_complete_model(seed, method, log_q, log
     # the margin bounds the true small-gain product (sampled) from above
     top = np.sqrt(ref.omega2.max())
     omega = np.concatenate([np.linspace(0, 1.5 * top, 150), np.sqrt(ref.omega2)])
-    assert cert["small_gain_margin"] >= _true_small_gain(model, rom, ref, K, L, omega) * (1 - 1e-6)
+    true = _true_small_gain(model, rom, ref, K, L, omega, xi)
+    assert cert["small_gain_margin"] >= true * (1 - 1e-6)
 
 
 def test_a_refined_rom_with_a_gentle_controller_is_certified():
@@ -81,3 +90,17 @@ def test_an_unstable_loop_is_not_certified():
         cert = small_gain_certificate(ss, K, L, data=residual_data(model, rom, xi=XI))
         if np.linalg.eigvals(A_cl).real.max() >= 0:
             assert not cert["certified_stable"]
+
+
+def test_block_scalings_never_loosen_the_unscaled_margin():
+    # the scaled margin is the norm of one rescaling of the same loop: it may only be
+    # smaller than 2 rho ||V_p R V_d'||_inf (the unscaled form, t = d = 1 and ||E|| <= 2 rho)
+    model, rom, ref = _setup(4, 1e-10, 0.02)
+    ss = rom.state_space(0.02)
+    K, L = lqg_design(ss[0], ss[1], ss[2], LQGWeights(), ref.g0)
+    d = residual_data(model, rom, xi=0.02)
+    cert = small_gain_certificate(ss, K, L, data=d)
+    Vp, VdT = _residual_systems(d, ss[0])
+    H = _series(_series(VdT, loop_transfer(ss[0], ss[1], ss[2], K, L)), Vp)
+    unscaled = 2 * rho_global(d.xi_min) * hinf_norm(*H)
+    assert cert["small_gain_margin"] <= unscaled * (1 + 1e-6)

@@ -15,14 +15,17 @@ where ``V_p`` (``V_d``) stacks the ROM-computable residual coordinates of the pr
 (dual) problems, finite state-space systems built on the ROM's own states, and
 ``Omega(s)`` holds the unknown part: ``K^1/2 A(s)^-1 K^1/2`` (norm ``<= rho(w) <=
 1 / (2 xi sqrt(1 - xi^2))`` for every ``w``, every exact mode damped) and the damping
-misfit of partcb's rule (bounded by the ROM modes' Ritz residuals). Then
+misfit of partcb's rule (bounded by the ROM modes' Ritz residuals). ``Omega`` is block
+diagonal, and its bounds are folded into the finite system by constant block scalings
+(`_block_scaling`; chosen on sampled frequencies, rigorous for any choice), so
 
-    margin = ||Omega||_inf-bound * ||V_p R V_d^T||_inf < 1
+    margin = ||S_o V_p R V_d^T S_i||_inf < 1
 
-proves stability, and the H-infinity norm of the finite system ``V_p R V_d^T`` is
-computed by the state-space level-set algorithm of slycot's ``ab13dd`` (python-control
-``linfnorm``), over all ``w >= 0``. For balanced truncation ``||Delta||_inf <= 2 sum
-(discarded Hankel singular values)`` and ``margin = 2 sum * ||R||_inf``.
+proves stability (``S_o, S_i`` diagonal; unscaled, ``2 rho ||V_p R V_d^T||_inf``). The
+H-infinity norm of the finite system is computed by the state-space level-set algorithm
+of slycot's ``ab13dd`` (python-control ``linfnorm``), over all ``w >= 0``.
+For balanced truncation ``||Delta||_inf <= 2 sum (discarded Hankel singular values)``
+and ``margin = 2 sum * ||R||_inf``.
 
 A margin ``>= 1`` proves nothing either way: the verdict is then ``certified_stable =
 False``, meaning "not proved".
@@ -134,6 +137,72 @@ def _residual_systems(d: ResidualData, A_m: np.ndarray):
     return Vp, (A.T, C.T, B.T, D.T)
 
 
+def _block_scaling(rows: int, n: int, rho: float, t: float, d: float):
+    """Output and input scalings of ``H = V_p R V_d'`` that fold ``Omega``'s bounds into it.
+
+    ``Omega = diag(J' Z J, E)``, ``J = [U, W]`` (`_residual_systems`' rows: ``m`` residual
+    coordinates, ``n`` misfit columns ``W``, ``n`` misfit weights of ``E``): ``U`` has
+    orthonormal columns, ``||W|| <= 1``, ``||Z|| <= rho``, ``||E|| <= 1``. With ``T =
+    diag(I_m, t I_n)``, ``J = [U, W / t] T`` so ``J' Z J = T Omega_1 T`` with ``||Omega_1||
+    <= beta = rho (1 + 1 / t^2)``; and ``diag(Omega_1 / beta, E)`` commutes with ``diag(I,
+    d I_n)``. So ``det(I - Omega H) = det(I - Omega' Hs)`` with ``||Omega'||_inf <= 1`` and
+    ``Hs = diag(beta, beta t, 1 / d) H diag(1, t, d)``: ``||Hs||_inf < 1`` proves the loop
+    (small gain), for any ``t, d > 0``. ``n = 0``: no misfit rows, ``beta = rho``.
+    """
+    m = rows - 2 * n
+    if n == 0:
+        return np.full(rows, rho), np.ones(rows)
+    beta = rho * (1 + 1 / t**2)
+    out = np.concatenate([np.full(m, beta), np.full(n, beta * t), np.full(n, 1 / d)])
+    inn = np.concatenate([np.ones(m), np.full(n, t), np.full(n, d)])
+    return out, inn
+
+
+def _choose_scaling(H, n: int, rho: float, A_r: np.ndarray) -> tuple[float, float]:
+    """The block scalings ``(t, d)`` of `_block_scaling`, chosen on sampled frequencies.
+
+    Only the choice is sampled (any ``t, d > 0`` gives a rigorous margin): a coordinate
+    search over a logarithmic grid, from the unscaled ``t = d = 1``, of the sampled
+    ``max_w ||[s_i ||H_ij(iw)|| s'_j]||`` (the 3 x 3 matrix of the scaled block norms,
+    an upper bound of ``||Hs(iw)||`` that costs nothing per candidate).
+    """
+    if n == 0:
+        return 1.0, 1.0
+    A, B, C, D = H
+    ev = np.abs(np.linalg.eigvals(A_r))
+    ev = ev[ev > 0]
+    lo, hi = (ev.min(), ev.max()) if ev.size else (1.0, 1.0)
+    w = np.unique(np.concatenate([np.geomspace(lo / 10, 10 * hi, 200), ev]))
+    m = C.shape[0] - 2 * n
+    cuts = [slice(0, m), slice(m, m + n), slice(m + n, m + 2 * n)]
+    eye = np.eye(A.shape[0])
+    blocks = np.empty((w.size, 3, 3))
+    for k, wk in enumerate(w):
+        Hk = C @ np.linalg.solve(1j * wk * eye - A, B) + D
+        for a, ra in enumerate(cuts):
+            for b, cb in enumerate(cuts):
+                sub = Hk[ra, cb]
+                blocks[k, a, b] = np.linalg.norm(sub, 2) if sub.size else 0.0
+
+    def peak(t, d):
+        beta = rho * (1 + 1 / t**2)
+        out, inn = np.array([beta, beta * t, 1 / d]), np.array([1.0, t, d])
+        scaled = out[None, :, None] * blocks * inn[None, None, :]
+        return np.linalg.norm(scaled, 2, axis=(1, 2)).max()
+
+    t, d = 1.0, 1.0
+    best = peak(t, d)
+    grid = np.geomspace(1e-3, 1e3, 37)
+    for _ in range(3):
+        for which in ("d", "t"):
+            for v in grid:
+                cand = (t, v) if which == "d" else (v, d)
+                val = peak(*cand)
+                if val < best:
+                    best, (t, d) = val, cand
+    return float(t), float(d)
+
+
 def small_gain_certificate(rom_ss, K, L, *, data: ResidualData | None = None, hsv_bound=None):
     """Certify that a controller designed on a ROM stabilises the complete model.
 
@@ -167,16 +236,16 @@ def small_gain_certificate(rom_ss, K, L, *, data: ResidualData | None = None, hs
             rho = rho_global(data.xi_min)
             if not np.isfinite(rho):
                 raise CertificateError("an exact mode may be undamped: Delta is not stable")
-            # Omega = diag(J' Z J, E) with J = [U, W]: U orthonormal, W the misfit columns
-            # over their weights (||W|| <= 1), Z = K^1/2 A^-1 K^1/2 (||Z|| <= rho), and E
-            # the misfit x' dC x over its weights (||E||_F <= 1)
-            om = 2 * rho if data.xi > 0 else rho
             Vp, VdT = _residual_systems(data, A_r)
-            h = hinf_norm(*_series(_series(VdT, R), Vp))
-            margin = om * h
+            H = _series(_series(VdT, R), Vp)
+            n = data.theta.size if data.xi > 0 else 0
+            t, dsc = _choose_scaling(H, n, rho, A_r)
+            out_s, in_s = _block_scaling(H[2].shape[0], n, rho, t, dsc)
+            A, B, C, D = H
+            margin = hinf_norm(A, B * in_s[None, :], out_s[:, None] * C, out_s[:, None] * D * in_s)
             how = (
-                f"sup_w ||Omega|| <= {om:.4g} (rho <= {rho:.4g}), ||V_p R V_d'||_inf = "
-                f"{h:.4g} (slycot ab13dd, all w >= 0)"
+                f"||S_o V_p R V_d' S_i||_inf with Omega's bounds in the block scalings (rho <= "
+                f"{rho:.4g}, t = {t:.3g}, d = {dsc:.3g}; slycot ab13dd, all w >= 0)"
             )
         elif hsv_bound is not None:
             h = hinf_norm(*R)
