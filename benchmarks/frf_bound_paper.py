@@ -6,18 +6,28 @@ up to 1.2 x the 10th reduced frequency; the reference is the complete model's mo
 true error (median and max where the true error is above round-off) and whether the bound
 covers the true error everywhere.
 
-    PYTHONPATH=src python benchmarks/frf_bound_paper.py
+With ``--small-gain``: the small-gain certificate of the LQG loop (default weights) on the
+refined SRM34, and, for comparison, on a frequency grid: the product of the certified
+pointwise bound with ``sigma_max(R)`` and the true product from the dense model (a
+sampled lower limit of what any certificate built on that pointwise bound can prove).
+
+    PYTHONPATH=src python benchmarks/frf_bound_paper.py [--small-gain]
 """
 
 from __future__ import annotations
+
+import argparse
 
 import numpy as np
 import scipy.sparse as sp
 
 import partcb
-from partcb.frfbound import frf_error_bound
+from partcb.frfbound import frf_error_bound, residual_data
+from partcb.lqg import LQGWeights, lqg_design
+from partcb.metrics import reference
 from partcb.partition import Partition
 from partcb.response import full_modes
+from partcb.smallgain import loop_transfer, small_gain_certificate
 
 XI = 0.02
 
@@ -30,7 +40,40 @@ def dense_frf(model, omega, xi):
     return np.einsum("qn,wn,np->wqp", c1, 1 / d, g)
 
 
+def _response(system, w):
+    A, B, C, D = system
+    return C @ np.linalg.solve(1j * w * np.eye(A.shape[0]) - A, B) + D
+
+
+def small_gain(model, part) -> None:
+    rom = partcb.reduce(model, partition=part, n_modes=[10, 20], tol=1e-10)
+    ref = reference(model, xi=XI)
+    ss = rom.state_space(XI)
+    K, L = lqg_design(ss[0], ss[1], ss[2], LQGWeights(), ref.g0)
+    d = residual_data(model, rom, xi=XI)
+    cert = small_gain_certificate(ss, K, L, data=d)
+    print(f"\nsmall gain, refined SRM34, xi = {XI}, LQGWeights() (q_y = 10, r_u = 1):")
+    print(f"certified margin {cert['small_gain_margin']:.3g}: {cert['small_gain_note']}")
+    R = loop_transfer(ss[0], ss[1], ss[2], K, L)
+    top = np.sqrt(rom.omega2.max())
+    omega = np.unique(np.concatenate([np.linspace(0, 3 * top, 3000), np.sqrt(rom.omega2)]))
+    r = np.array([np.linalg.norm(_response(R, w), 2) for w in omega])
+    fb = frf_error_bound(model, rom, omega, xi=XI, data=d)
+    delta = np.sqrt((fb.bound**2).sum(axis=(1, 2)))  # >= sigma_max of the error
+    full = (*ref.ss[:3], 0.0)
+    true = np.array([np.linalg.norm(_response(full, w) - _response(ss, w), 2) for w in omega])
+    k, j = np.argmax(delta * r), np.argmax(true * r)
+    print(
+        f"sampled on {omega.size} frequencies 0-{omega[-1]:.1f} rad/s: max bound x sigma(R) "
+        f"{(delta * r)[k]:.3g} at {omega[k]:.2f} rad/s (rho there {fb.rho[k]:.3g}); "
+        f"true max |G - G_r| sigma(R) {(true * r)[j]:.3g} at {omega[j]:.2f} rad/s"
+    )
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--small-gain", action="store_true", help="also the small-gain margin")
+    args = ap.parse_args()
     pt = partcb.paper_truss()
     base = pt.model
     n, act = base.n_dof, pt.actuator_dofs
@@ -56,6 +99,8 @@ def main() -> None:
                 f"{name:<14}{io_name:<12}{covers!s:>7}{np.median(ratio):9.2f}"
                 f"{ratio.max():9.1f}{ratio.min():9.2f}"
             )
+    if args.small_gain:
+        small_gain(base, part)
 
 
 if __name__ == "__main__":
