@@ -6,7 +6,9 @@ of every input-output pair is bounded at any frequency by the primal-dual estima
 
     |G_ij - G_r,ij| <= rho(w) ||r_d,i||_{K^-1} ||r_p,j||_{K^-1} + w |z_i' D y_j|
 
-(`frf_error_bound`; ``docs/evidence.md`` has the derivation). Here
+(`frf_error_bound`; ``docs/evidence.md`` has the derivation; the first term is tightened
+by splitting the exact spectrum at the Sturm shift, `partcb.frfgalerkin.spectral_split`).
+Here
 
 - ``r_p,j`` is the residual of the ROM's solution ``X y_j`` of input ``j``, ``r_d,i`` the
   residual of its solution ``X z_i`` of the dual problem (load: output row ``i``);
