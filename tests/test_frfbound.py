@@ -260,6 +260,45 @@ def test_spectral_split_is_active_for_a_refined_basis():
     assert np.median(split / plain) < 0.5
 
 
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(14, 36),
+    tol=st.sampled_from([0, 1e-4, 1e-8]),
+    clustered=st.booleans(),
+)
+def test_certified_spectrum_encloses_the_exact_eigenvalues(seed, n, tol, clustered):
+    # lambda_j in [lower_j, upper_j] index by index and lambda_{n+1} >= sigma, also where a
+    # poor Ritz vector sits between an exact mode below the Sturm shift and one above
+    model = random_model(n, seed=seed, n_in=2)
+    if clustered:
+        model = _clustered(model)
+    part = Partition((np.arange(model.n_dof) * 2) // model.n_dof)
+    m = max(2, model.n_dof // 6)
+    rom = reduce(model, partition=part, n_modes=[m, m], tol=tol)
+    sp_ = residual_data(model, rom, xi=0.02).spectrum
+    if sp_.sigma is None:
+        return
+    lam = dense_modes(model.K.toarray(), model.M.toarray())[0]
+    k = sp_.lower.size
+    assert np.all(sp_.lower <= lam[:k] * (1 + 1e-12))
+    assert np.all(lam[:k] <= sp_.upper * (1 + 1e-12))
+    assert lam[k] >= sp_.sigma * (1 - 1e-12)
+
+
+def test_a_ritz_value_between_two_exact_modes_gets_no_false_interval():
+    # the 7th Ritz value (2.504) lies between lambda_7 = 2.067 and lambda_8 = 2.633, just
+    # above the Sturm shift 2.629; its residual interval reaches above the shift, so the
+    # lower bound of lambda_7 must come from Lehmann's bounds, not from its own interval
+    model = random_model(19, seed=2422, n_in=2)
+    part = Partition((np.arange(19) * 2) // 19)
+    rom = reduce(model, partition=part, n_modes=[3, 3], tol=1e-8)
+    sp_ = residual_data(model, rom, xi=0.002).spectrum
+    lam = dense_modes(model.K.toarray(), model.M.toarray())[0]
+    k = sp_.lower.size
+    assert k >= 1 and np.all(sp_.lower <= lam[:k] * (1 + 1e-12))
+
+
 def test_balanced_truncation_hankel_bound():
     model = random_model(24, seed=5, n_in=1)
     rom = reduce(model, "balanced", n_modes=5, xi=0.05)

@@ -309,13 +309,15 @@ def residual_data(
         K, M, np.arange(N), np.zeros(0, dtype=np.int64), F, 0.0, np.zeros((N, 0))
     )
     V_M = W[:, iM]
-    spec, sturm, _ = certified_spectrum(model, theta, X, interior, MX, V_M, solver, rom.info)
     # eigen-residual of ROM mode k: K^-1 r_k = -theta_k P_M,k
     e = theta * np.sqrt(np.clip(np.diag(Gam)[iM], 0, None)) + theta * fl[iM]
     # ||K^-1 r_k||_M: with ||K^-1 r_k||_K it bounds the damping misfit of mode k
     PM = P[:, iM]
     e_m = theta * np.sqrt(np.clip(np.einsum("ij,ij->j", PM, M @ PM), 0, None)) + theta * fl[iM]
     F0, fl_F0, g2 = mass_gram(K, M, X, theta, solver, -theta * PM, e)
+    spec, sturm, _ = certified_spectrum(
+        model, theta, X, interior, MX, V_M, solver, rom.info, mass=(F0, fl_F0)
+    )
     c1 = np.asarray(rom.S1_red @ rom.Phi)
     c2 = np.zeros_like(c1) if rom.S2_red is None else np.asarray(rom.S2_red @ rom.Phi)
     zq = np.zeros((Lt.shape[0], q))

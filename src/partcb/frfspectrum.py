@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 
 from .certify import SturmResult, ritz_bounds, ritz_residuals, sturm_check, sturm_shift
@@ -127,7 +128,7 @@ def damping_of(model, rom, xi, rayleigh) -> tuple[float, float, float]:
 
 
 def certified_spectrum(
-    model, theta, X, interior, MX, V, solver, rom_info
+    model, theta, X, interior, MX, V, solver, rom_info, mass=(None, None)
 ) -> tuple[Spectrum, dict | None, np.ndarray]:
     """Certified eigenvalue intervals, proved complete by a Sturm count where it passes.
 
@@ -141,6 +142,9 @@ def certified_spectrum(
         Back end of the Sturm counts.
     rom_info : dict
         The ROM's ``info`` (a passed Sturm count there is reused).
+    mass : (ndarray, ndarray) or (None, None)
+        ``R' M^-1 R`` of the Ritz residuals and its column round-off (`partcb.frfmisfit.
+        mass_gram`): Lehmann's lower bounds, which need no index argument.
 
     Returns
     -------
@@ -172,10 +176,85 @@ def certified_spectrum(
                 res = sturm_check(model.K, model.M, theta, sigma, solver=solver)
             except (CertificateError, SingularMatrixError):
                 continue
-        if res.passed and res.n_below >= 1:
+        if res.passed and res.n_below >= 1 and res.n_below <= n_r:
             n = res.n_below
-            b = ritz_bounds(theta, X, interior, residuals=rr, proved=(n, res.sigma))
-            lower = np.maximum(b["lower"][:n], 0.0)
+            # the index-wise intervals of ritz_bounds hold where the Ritz intervals lie below
+            # sigma; Lehmann's bounds hold whenever lambda_{n+1} >= sigma
+            lower = np.full(n, -np.inf)
+            if _below_shift(rr, n, res.sigma):
+                b = ritz_bounds(theta, X, interior, residuals=rr, proved=(n, res.sigma))
+                lower = b["lower"][:n]
+            if mass[0] is not None and np.all(theta[:n] < res.sigma):
+                lower = np.maximum(lower, _lehmann(rr, n, res.sigma, *mass))
+            if not np.all(np.isfinite(lower)):
+                continue
+            lower = np.maximum(lower, 0.0)
             spec = Spectrum(lower, theta[:n].copy(), float(res.sigma), float(lower[0]))
             return spec, res.to_dict(), rr.G
     return Spectrum(np.zeros(0), np.zeros(0), None, 0.0), None, rr.G
+
+
+def _below_shift(rr, n: int, sigma: float) -> bool:
+    """Whether the residual intervals of the ``n`` lowest Ritz values lie below ``sigma``.
+
+    A passed count says that ``n`` exact eigenvalues lie below ``sigma``, not that they are
+    the ones the lowest ``n`` Ritz values approximate: a poor Ritz vector may sit between
+    an exact mode below ``sigma`` and one just above. In the inverted pencil (``mu =
+    1 / theta``) the Ritz values are grouped into clusters whose Kahan intervals
+    ``[min mu - e_c, max mu + e_c]`` (``e_c^2 = lambda_max`` of the cluster's residual Gram
+    matrix) are disjoint; each holds at least as many exact eigenvalues as it has members.
+    If all of them lie below ``sigma`` (in ``lambda``), the count makes those exactly
+    ``lambda_1 .. lambda_n``, in order, and the index-wise intervals of
+    `partcb.certify.ritz_bounds` hold; otherwise the count proves nothing about indices.
+    """
+    G = 0.5 * (rr.G[:n, :n] + rr.G[:n, :n].T)
+    mu = 1.0 / rr.rho[:n]  # descending: the Ritz values ascend
+
+    def spread(g):
+        return float(np.sqrt(max(np.linalg.eigvalsh(G[np.ix_(g, g)])[-1], 0.0)))
+
+    groups = [[k] for k in range(n)]
+    while True:
+        merged = [groups[0]]
+        for g in groups[1:]:
+            prev = merged[-1]
+            if mu[g].max() + spread(g) >= mu[prev].min() - spread(prev):
+                merged[-1] = prev + g
+            else:
+                merged.append(g)
+        if len(merged) == len(groups):
+            break
+        groups = merged
+    e = np.empty(n)
+    for g in groups:
+        e[g] = spread(g)
+    if np.any(mu <= e):
+        return False
+    shift = rr.sigma
+    upper = (1.0 + rr.floor[:n]) / (mu - e) + shift + np.abs(rr.theta[:n] - shift - rr.rho[:n])
+    return bool(np.all(upper < sigma))
+
+
+def _lehmann(rr, n: int, sigma: float, F0: np.ndarray, fl: np.ndarray) -> np.ndarray:
+    """Lehmann's lower bounds of ``lambda_1 .. lambda_n`` given ``lambda_{n+1} >= sigma``.
+
+    For the M-orthonormal Ritz vectors of the ``n`` lowest Ritz values (``A0 = I``, ``A1 =
+    Theta``, ``A2 = X' K M^-1 K X = F0 + Theta^2``, ``F0 = R' M^-1 R``), the eigenvalues
+    ``tau_1 <= .. <= tau_n < 0`` of ``(Theta - sigma) v = tau (F0 + (Theta - sigma)^2) v``
+    give ``lambda_{n+1-i} >= sigma + 1 / tau_i`` (Lehmann; Temple's inequality for one
+    vector): no assumption on which exact mode a Ritz vector approximates. The round-off of
+    ``F0`` is added on the diagonal (a larger matrix only lowers the bounds), that of the
+    Rayleigh quotients as in `partcb.certify.ritz_bounds`.
+    """
+    t = rr.theta[:n] - sigma
+    F = 0.5 * (F0[:n, :n] + F0[:n, :n].T)
+    sq = np.sqrt(np.clip(np.diag(F), 0, None))
+    f = fl[:n]
+    dF = np.outer(f, sq) + np.outer(sq, f) + np.outer(f, f)
+    Bm = F + np.diag(t**2 + dF.sum(axis=1))
+    tau = sla.eigh(np.diag(t), Bm, eigvals_only=True)
+    if not np.all(tau < 0):
+        return np.full(n, -np.inf)
+    lower = sigma + 1.0 / tau[::-1]
+    shift = rr.sigma
+    return lower * (1 - rr.floor[:n]) - np.abs(rr.theta[:n] - shift - rr.rho[:n])
