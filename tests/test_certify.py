@@ -304,3 +304,31 @@ def test_sturm_count_is_consistent_with_the_certified_intervals():
     lower[5] = 1.005 * sigma  # now its interval is above the shift: lambda_6 is missing
     res = sturm_check(model.K, model.M, theta, sigma, lower=lower)
     assert res.n_missing == 1 and "FAILED" in res.summary()
+
+
+def test_a_passed_count_does_not_index_a_ritz_value_whose_interval_reaches_above_it():
+    # the 7th Ritz value (2.504) of this ROM lies between lambda_7 = 2.067 and
+    # lambda_8 = 2.633; a Sturm count at 2.629 passes (7 below), but the 7th residual
+    # interval reaches above 2.629, so the count must not make its bound index-wise
+    from partcb.certify import Interior, ritz_bounds, ritz_residuals
+    from partcb.linalg import factorize
+
+    model = random_model(19, seed=2422, n_in=2)
+    part = Partition((np.arange(19) * 2) // 19)
+    basis = partitioned_basis(model, part, [3, 3], tol=1e-8)
+    rom = project(model, basis, method="partitioned")
+    lam = _exact(model)[0]
+    N = model.n_dof
+    F = factorize(model.K, "splu")
+    interior = Interior.build(model.K, model.M, np.arange(N), np.zeros(0, int), F, 0.0,
+                              np.zeros((N, 0)))  # fmt: skip
+    r = ritz_residuals(rom.omega2, rom.T, interior, Phi=rom.Phi)
+    sigma = 2.629
+    assert np.sum(lam < sigma) == 7 and np.sum(rom.omega2 < sigma) == 7
+    b = ritz_bounds(rom.omega2, rom.T, interior, residuals=r, proved=(7, sigma))
+    assert not b["indexwise"]
+    # the well-converged lowest ones stay below their exact eigenvalues' bounds
+    assert np.all(b["lower"][:6] <= lam[:6] * (1 + 1e-12))
+    # a count at a shift above tight intervals does make them index-wise
+    b4 = ritz_bounds(rom.omega2, rom.T, interior, residuals=r, proved=(4, 1.4535))
+    assert b4["indexwise"] and np.all(b4["lower"][:4] <= lam[:4] * (1 + 1e-12))

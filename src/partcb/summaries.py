@@ -27,7 +27,8 @@ def certificate_summary(
     refine : dict, optional
         ``info["refine"]`` of a refined basis (tol, steps, targets, uncertified modes).
     sturm : dict, optional
-        ``info["certificate"]["sturm"]``: a failed count withdraws the per-mode claim.
+        ``info["certificate"]["sturm"]``: a failed count, or one that cannot assign the
+        Ritz values to exact modes (``indexwise`` false), withdraws the per-mode claim.
     """
     if error_bound is None or len(error_bound) == 0:
         return "no certificate (the method or the file has none)"
@@ -42,6 +43,12 @@ def certificate_summary(
             f"NOT certified per mode: the Sturm count finds {res.n_missing} exact mode(s) "
             f"below {np.sqrt(max(res.sigma, 0)) / (2 * np.pi):.4g} Hz missing from the ROM; "
             f"the bounds ({eb.max():.1e} at most) hold only for the nearest exact eigenvalue"
+        )
+    if sturm is not None and not sturm.get("indexwise", True):
+        return (
+            "NOT certified per mode: the Sturm count passed, but a Ritz value below its "
+            "shift is too poor to tell which exact mode it approximates; the bounds "
+            f"({eb.max():.1e} at most) hold only for the nearest exact eigenvalue"
         )
     if refine is None:
         k = min(10, eb.size)

@@ -177,7 +177,11 @@ def ritz_bounds(
         ``error_bound`` (relative bound of ``(theta_j - lambda_j) / lambda_j``; absolute
         ``/ theta_max`` for rigid-body modes), ``linear_bound`` (the same from the residual
         bound alone, valid without the index argument), ``lower`` (certified lower bound
-        of ``lambda_j``), ``eps`` (``||s_j||_{K^-1}``), ``rigid`` (bool mask).
+        of ``lambda_j``), ``eps`` (``||s_j||_{K^-1}``), ``rigid`` (bool mask),
+        ``indexwise`` (True where ``proved`` made the bounds of the lowest n rigorous per
+        index: only if the residual intervals of those n Ritz values lie below its
+        ``sigma``; a poor Ritz value whose interval reaches above it may approximate
+        ``lambda_{n+1}``, and then ``proved`` is not used).
     """
     theta = np.asarray(theta, dtype=float)
     if theta.size == 0:
@@ -193,10 +197,13 @@ def ritz_bounds(
     e = np.empty(k)
     e_lin = np.empty(k)
     groups = _clusters(lo, hi)
+    spread = [float(np.sqrt(max(sla.eigvalsh(G[np.ix_(g, g)])[-1], 0.0))) for g in groups]
     n_pr, sig_pr = proved if proved is not None else (0, None)
+    if n_pr and not _below(groups, spread, mu, n_pr, r, sig_pr):
+        n_pr = 0  # the count holds, but it does not tell which Ritz value is which mode
     for c, idx in enumerate(groups):
         # Kahan: the block residual norm bounds every member of a cluster
-        eps_c = float(np.sqrt(max(sla.eigvalsh(G[np.ix_(idx, idx)])[-1], 0.0)))
+        eps_c = spread[c]
         e_lin[idx] = eps_c
         # gaps to the neighbouring clusters' intervals (mu descends as j ascends)
         up = np.inf if c == 0 else lo[groups[c - 1]].min() - mu[idx].max()
@@ -226,4 +233,32 @@ def ritz_bounds(
             out["lower"] = lower
             out["rigid"] = rigid
     out["eps"] = eps
+    out["indexwise"] = bool(n_pr)
     return out
+
+
+def _below(groups, spread, mu, n: int, r: RitzResiduals, sigma: float) -> bool:
+    """Whether the residual intervals of the ``n`` lowest Ritz values lie below ``sigma``.
+
+    A passed Sturm count says that ``n`` exact eigenvalues lie below ``sigma``, not that
+    they are the ones the lowest ``n`` Ritz values approximate: a poor Ritz vector may sit
+    between an exact mode below ``sigma`` and one above, its interval holding the one
+    above. The clusters' Kahan intervals are disjoint and each holds as many exact
+    eigenvalues as it has members; if all of those of the lowest ``n`` lie below
+    ``sigma`` (in ``lambda``), the count makes them ``lambda_1 .. lambda_n`` in order.
+    A cluster that straddles ``n`` is handled by the caller (no gap below it).
+    """
+    for c, g in enumerate(groups):
+        if g.min() >= n:
+            break
+        inner = mu[g].min() - spread[c]  # the interval's end nearest sigma, in 1 / lambda
+        if inner <= 0:
+            return False
+        top = (
+            (1.0 + r.floor[g].max()) / inner
+            + r.sigma
+            + np.abs(r.theta[g] - r.sigma - r.rho[g]).max()
+        )
+        if not top < sigma:
+            return False
+    return True

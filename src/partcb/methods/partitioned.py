@@ -412,9 +412,10 @@ def _certify(
     if res.passed:
         proved = (res.n_rom_below, sigma)
         b = ritz_bounds(omega2, T, interior, residuals=r, proved=proved)
-    else:
+    if not (res.passed and b["indexwise"]):
+        # a mode is missing, or the count cannot tell which Ritz value is which mode
         b["error_bound"] = b["linear_bound"]
-    b["sturm"] = res.to_dict()
+    b["sturm"] = {**res.to_dict(), "indexwise": bool(res.passed and b["indexwise"])}
     return b
 
 
