@@ -182,7 +182,7 @@ def block_eigsh(
                 _result(theta[:k], Vm @ S[:, :k], res[:k], sigma, calls, columns, restarts),
             )
         # thick restart: the Ritz vectors of the p largest theta, then the next block
-        V[:, :p] = Vm @ S[:, :p]
+        _rotate(V, m, S[:, :p])
         V[:, p : p + b] = W
         C = R @ S[j:m, :p]
         H[:] = 0.0
@@ -191,7 +191,21 @@ def block_eigsh(
         H[:p, p : p + b] = C.T
         j = p
         restarts += 1
-    return _result(theta[:k], Vm @ S[:, :k], res[:k], sigma, calls, columns, restarts)
+    _rotate(V, m, S[:, :k])
+    X = V[:, :k].copy(order="F")
+    del V, Vm
+    return _result(theta[:k], X, res[:k], sigma, calls, columns, restarts)
+
+
+#: Rows per product of `_rotate`.
+ROWS = 8192
+
+
+def _rotate(V: np.ndarray, m: int, S: np.ndarray) -> None:
+    """``V[:, :p] = V[:, :m] @ S`` in place, by row blocks (no second N x p array)."""
+    p = S.shape[1]
+    for i in range(0, V.shape[0], ROWS):
+        V[i : i + ROWS, :p] = V[i : i + ROWS, :m] @ S
 
 
 def _sizes(k: int, block: int | None, max_dim: int | None) -> tuple[int, int]:
@@ -228,9 +242,11 @@ def _top_pairs(H: np.ndarray, p: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _result(theta, X, res, sigma, calls, columns, restarts) -> BlockEigResult:
     order = np.argsort(sigma + 1.0 / theta)
+    if not np.array_equal(order, np.arange(order.size)):
+        X = X[:, order]
     return BlockEigResult(
         omega2=(sigma + 1.0 / theta)[order],
-        X=np.ascontiguousarray(X[:, order]),
+        X=X,
         residual=res[order],
         n_calls=calls,
         n_columns=columns,

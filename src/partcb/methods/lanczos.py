@@ -113,8 +113,12 @@ def lanczos_columns(
                                   v0=v0, tol=a_tol)  # fmt: skip
             X = X[:, np.argsort(w)]
     o, s = interior.o, interior.s
-    Q = X[o] - T[np.ix_(o, psi_cols)] @ X[s] if s.size else X[o]
-    return Q / np.linalg.norm(Q, axis=0)
+    Xs, Q = X[s], X[o]
+    del X  # one N x n_q array at a time
+    if s.size:
+        Q -= T[np.ix_(o, psi_cols)] @ Xs
+    Q /= np.linalg.norm(Q, axis=0)
+    return Q
 
 
 #: Modal columns from which the Lanczos start solves by blocks (`block_modes`) instead
@@ -125,6 +129,9 @@ def lanczos_columns(
 #: 33 s of CPU against 59 s for ARPACK (864 against 503 columns); 20 modes, 7.4 s
 #: against 6.8 s (240 against 86 columns), `benchmarks/blockeig.py`.
 BLOCK_EIG_MIN = 50
+
+#: The block method's tolerance relative to ARPACK's (`block_modes`).
+BLOCK_TOL_FACTOR = 0.1
 
 
 def block_modes(interior: Interior, M, n_q: int, a_tol: float) -> np.ndarray | None:
@@ -144,7 +151,11 @@ def block_modes(interior: Interior, M, n_q: int, a_tol: float) -> np.ndarray | N
 
     try:
         with dense_one_thread():
-            r = block_eigsh(solve, M, n_q, sigma=interior.shift, tol=a_tol)
+            # a tenth of ARPACK's tolerance: ARPACK stops at a restart, with most pairs far
+            # below its tol; the block method stops as soon as the last pair is at tol,
+            # which left a certificate above 1e-6 at 200 modes of the 1e5 lattice (one
+            # refinement step, 52 s) where ARPACK's pairs needed none
+            r = block_eigsh(solve, M, n_q, sigma=interior.shift, tol=BLOCK_TOL_FACTOR * a_tol)
     except BlockEigNoConvergence:
         return None
     return r.X
