@@ -18,6 +18,7 @@ peak memory is its own), factorization inside every timing:
   --out rom.npz`` runs it (`partcb.methods.plan.choose_defaults`, then `partcb.reduce`
   with the plan's options, tol 1e-6 on the lowest k).
 
+A run shorter than 5 s is repeated three times and the fastest kept (both sides alike).
 The lowest-k error of each is measured against a reference: ``eigsh`` at
 ``max(k) + 10`` modes (eigenvalues only, ARPACK to machine precision) in its own child,
 or with ``--reference rival`` the rival's own run at the largest k (saves one long run).
@@ -162,6 +163,24 @@ def _err(w, ref, k):
     return float(np.max(np.abs(w - ref) / ref))
 
 
+#: Runs shorter than this are repeated (`REPEATS` in all) and the fastest is kept: a
+#: sub-second run varies by 20-30 % from one child process to the next.
+SHORT_S = 5.0
+REPEATS = 3
+
+
+def _best(stage, stage_args, timeout):
+    """``stage`` in a child process; if short, the fastest of `REPEATS` runs."""
+    best = scaling.run_child(stage, stage_args, timeout)
+    for _ in range(REPEATS - 1):
+        if best is None or best["t"] >= SHORT_S:
+            break
+        again = scaling.run_child(stage, stage_args, timeout)
+        if again is not None and again["t"] < best["t"]:
+            best = again
+    return best
+
+
 def bench(n_dof, ks, args) -> list[dict]:
     recs = []
     ref = None
@@ -169,18 +188,18 @@ def bench(n_dof, ks, args) -> list[dict]:
         ref = scaling.run_child(stage_reference, (n_dof, max(ks) + 10, args.solver))["omega2"]
     rivals = {}
     for k in sorted(ks, reverse=True):  # the largest first: it may be the reference
-        rivals[k] = scaling.run_child(stage_eigsh, (n_dof, k, args.solver), args.timeout)
+        rivals[k] = _best(stage_eigsh, (n_dof, k, args.solver), args.timeout)
         if ref is None:
             ref = rivals[k]["omega2"]
     for k in ks:
         r = rivals[k]
         r1 = None
         if args.rival_one_thread:
-            r1 = scaling.run_child(stage_eigsh, (n_dof, k, args.solver, True), args.timeout)
+            r1 = _best(stage_eigsh, (n_dof, k, args.solver, True), args.timeout)
         lob = None
         if k <= args.lobpcg_max_k:
-            lob = scaling.run_child(stage_lobpcg, (n_dof, k, args.solver), args.timeout)
-        p = scaling.run_child(
+            lob = _best(stage_lobpcg, (n_dof, k, args.solver), args.timeout)
+        p = _best(
             stage_partcb,
             (n_dof, k, args.solver, args.keep, args.start, args.slice_modes),
             args.timeout,
