@@ -145,6 +145,14 @@ def test_rom_file_with_and_without_T(paper, tmp_path):
     assert any("no basis T" in n for n in no_T.notices)
     np.testing.assert_allclose(no_T.freq_rom_hz, ref.freq_rom_hz, rtol=1e-12)
     np.testing.assert_allclose(no_T.frf_rel_err, ref.frf_rel_err, rtol=1e-8, atol=1e-14)
+    # without T there is no FRF bound, and a check without the full solves says so
+    # instead of calling the (missing) bound the evidence
+    assert no_T.frf_bound is None and any("no certified FRF bound" in n for n in no_T.notices)
+    bare = check_rom(m, load_rom(tmp_path / "n.npz"), full=False)
+    assert bare.frf_bound is None
+    assert not any("the certified bound is the evidence" in n for n in bare.notices)
+    assert any("no FRF evidence" in n for n in bare.notices)
+    assert check_rom(m, load_rom(tmp_path / "t.npz"), full=False).frf_bound is not None
 
 
 def test_large_model_skips_full_solve(paper, monkeypatch):

@@ -390,7 +390,8 @@ def check_rom(
     M_ = mac_diag = mac_sub = resid = None
     if T is None:
         notices.append(
-            "the ROM has no basis T (save it with include_T): MAC and Ritz residuals skipped"
+            "the ROM has no basis T (write it with partcb reduce --save-T, or save_rom(..., "
+            "include_T=True)): MAC and Ritz residuals skipped"
         )
     elif k:
         X = np.asarray(T) @ Phi[:, :k]
@@ -452,17 +453,22 @@ def check_rom(
             num = np.linalg.norm((H_r - H_f).reshape(len(omega), -1), axis=1)
             den = np.linalg.norm(H_f.reshape(len(omega), -1), axis=1)
             frf_err = num / np.where(den > 0, den, 1.0)
-        else:
-            notices.append(
-                "full FRF solves skipped (full=False): the certified bound is the evidence"
-            )
 
     fb = fb_true = ref_floor = None
-    if bound and freq_hz.size and T is not None:
+    if bound and freq_hz.size and T is None:
+        # the bound needs the ROM's residuals, so its basis: say so, never skip silently
+        notices.append(
+            "no certified FRF bound: the ROM has no basis T (write it with partcb reduce "
+            "--save-T, or save_rom(..., include_T=True))"
+        )
+    elif bound and freq_hz.size:
         fb, fb_true, ref_floor, more = bound_evidence(
             io_model, rom, freq_hz, f_rom, xi=xi, dense=full, solver=solver
         )
         notices += more
+    if freq_hz.size and not full:
+        evidence = "the certified bound is the evidence" if fb is not None else "no FRF evidence"
+        notices.append(f"full FRF solves skipped (full=False): {evidence}")
     bound = getattr(rom, "error_bound", None)
     sturm_res = None
     if sturm:
