@@ -455,8 +455,7 @@ def check_rom(
             frf_err = num / np.where(den > 0, den, 1.0)
 
     fb = fb_true = ref_floor = None
-    if bound and freq_hz.size and T is None:
-        # the bound needs the ROM's residuals, so its basis: say so, never skip silently
+    if bound and freq_hz.size and T is None:  # the bound needs the basis: say so
         notices.append(
             "no certified FRF bound: the ROM has no basis T (write it with partcb reduce "
             "--save-T, or save_rom(..., include_T=True))"
