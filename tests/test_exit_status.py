@@ -140,3 +140,13 @@ def test_every_help_states_the_exit_statuses(command):
     text = " ".join(out.split())
     assert " ".join(EXIT_STATUS_HELP.split()) in text
     assert "3 written, but not all that was asked" in text
+
+
+def test_a_passed_count_that_cannot_index_the_modes_is_an_unmet_certificate():
+    from partcb.cli.common import unmet_certificates
+
+    ok = {"sigma": 2.0, "n_below": 7, "n_rom_below": 7, "backend": "dense", "passed": True}
+    assert unmet_certificates(sturm={**ok, "indexwise": True}) == []
+    assert unmet_certificates(sturm=ok) == []  # ROM files written before the field
+    (msg,) = unmet_certificates(sturm={**ok, "indexwise": False})
+    assert msg.startswith("--sturm") and "not per mode" in msg

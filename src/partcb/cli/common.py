@@ -109,6 +109,11 @@ def unmet_certificates(refine: dict | None = None, sturm: dict | None = None) ->
         from ..certify import SturmResult
 
         unmet.append(f"--sturm: {SturmResult.from_dict(sturm).summary()}")
+    elif sturm is not None and not sturm.get("indexwise", True):
+        unmet.append(
+            "--sturm: the count passed, but a Ritz value below its shift is too poor to tell "
+            "which exact mode it approximates: the bounds are not per mode"
+        )
     return unmet
 
 
