@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from partcb.certify import sturm_check, sturm_shift
-from partcb.errors import CertificateError, PartcbError
+from partcb.errors import CertificateError, PartcbError, SingularMatrixError
 from partcb.linalg import available_solvers, dense_modes, inertia
 from partcb.methods.partitioned import partitioned_basis
 from partcb.partition import Partition, metis_partition
@@ -172,6 +172,32 @@ def test_inertia_matches_dense_on_every_backend(solver):
         return
     assert (n_neg, n_zero) == (21, 0)
     assert n_pos == model.n_dof - 21
+
+
+@pytest.mark.skipif("pardiso" not in available_solvers(), reason="needs pypardiso")
+def test_inertia_refuses_a_count_with_perturbed_pivots():
+    # a free-free chain (one zero eigenvalue) above the dense cut-off: PARDISO's LDL'
+    # replaces the last pivot by 1e-8 ||A|| and reports n_pos + n_neg = n, a count of
+    # another matrix that hides the zero eigenvalue; the count must refuse instead
+    n = 3000
+    L = sp.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]).tolil()
+    L[0, 0] = L[n - 1, n - 1] = 1.0
+    with pytest.raises(SingularMatrixError, match="perturbed 1 pivots"):
+        inertia(L.tocsr(), solver="pardiso")
+    # the same chain anchored at one end is definite: counted as before
+    L[0, 0] = 2.0
+    assert inertia(L.tocsr(), solver="pardiso")[:3] == (n, 0, 0)
+
+
+def test_sturm_shift_stays_close_where_the_next_ritz_value_is_poor():
+    # six modes 2 % apart, then a poor Ritz value (a static column: interval 60 % wide):
+    # the gap above mode 6 is unknown, so the shift sits half a spacing above it, not 5 %
+    w = np.array([1.0, 1.02, 1.04, 1.06, 1.08, 1.10, 5.0])
+    lower = w * (1 - 1e-9)
+    lower[6] = 2.0
+    assert np.isclose(sturm_shift(w, lower, 6), 1.10 + 0.01)
+    lower[6] = 4.99  # a tight next value: the gap is known, the 5 % cap applies
+    assert np.isclose(sturm_shift(w, lower, 6), 1.10 * 1.05)
 
 
 def test_sturm_shift_refuses_a_mode_count_out_of_range():

@@ -17,9 +17,13 @@ from ..linalg import inertia
 
 #: Largest relative distance of the Sturm shift above the last mode it confirms.
 SIGMA_MAX_REL = 0.05
+#: Relative width of a certified interval ``[lower_j, omega2_j]`` above which the Ritz
+#: value says nothing of the gap below it (`sturm_shift`).
+LOOSE_WIDTH = 1e-2
 
 __all__ = [
     "SIGMA_MAX_REL",
+    "LOOSE_WIDTH",
     "SturmResult",
     "cluster_end",
     "sturm_shift",
@@ -155,7 +159,9 @@ def sturm_shift(omega2: np.ndarray, lower: np.ndarray, n: int) -> float:
         next lower bound ``lower[m]`` (geometric mean where both ends are positive), at
         most `SIGMA_MAX_REL` above ``omega2[m-1]``: the next reduced eigenvalue may be far
         above the next exact one (a mode the ROM misses), and a shift close to mode m
-        still proves the index of modes 1..m if none is missing there. It never lies in
+        still proves the index of modes 1..m if none is missing there; where the next
+        Ritz value is poor (interval wider than `LOOSE_WIDTH`), at most half the mean
+        spacing of the modes below (at least 1e-3 of ``omega2[m-1]``). It never lies in
         a certified interval of the consecutive run, so the count of reduced eigenvalues
         below it is that of whole clusters.
     """
@@ -167,7 +173,18 @@ def sturm_shift(omega2: np.ndarray, lower: np.ndarray, n: int) -> float:
         return a * (1 + 1e-3) + 1e-3 * abs(a)
     b = float(lower[n])  # > a (cluster_end)
     mid = float(np.sqrt(a * b)) if a > 0 else 0.5 * (a + b)
-    return min(mid, a + SIGMA_MAX_REL * abs(a)) if a != 0 else mid
+    if a == 0:
+        return mid
+    reach = SIGMA_MAX_REL * abs(a)
+    if n >= 2 and omega2[n] - b > LOOSE_WIDTH * abs(omega2[n]):
+        # the next Ritz value is poor (a static column, a guard), so the gap above mode n
+        # is not known, and exact modes the ROM lacks may lie close above it: half the
+        # mean spacing of the modes below, not 5 % (1e5 lattice, modes 2 % apart: the count
+        # 5 % above the 24th failed, 0.6 % above the 22nd passed)
+        j = min(n - 1, 5)
+        spacing = (a - float(omega2[n - 1 - j])) / j
+        reach = min(reach, max(0.5 * spacing, 1e-3 * abs(a)))
+    return min(mid, a + reach)
 
 
 def sturm_check(

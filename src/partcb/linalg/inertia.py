@@ -6,7 +6,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-from ..errors import PartcbError
+from ..errors import PartcbError, SingularMatrixError
 from . import eigen
 from .factor import Factor, Solver, is_available, resolve_solver
 
@@ -35,7 +35,8 @@ def inertia(A: sp.spmatrix, solver: Solver = "auto", name: str = "A") -> tuple[i
     Raises
     ------
     SingularMatrixError
-        If ``A`` is singular to working precision (the shift sits on an eigenvalue).
+        If ``A`` is singular to working precision (the shift sits on an eigenvalue), or
+        the factorization perturbed a pivot (its count would be another matrix's).
     PartcbError
         If no available back end can report the inertia of this matrix.
     """
@@ -50,6 +51,13 @@ def inertia(A: sp.spmatrix, solver: Solver = "auto", name: str = "A") -> tuple[i
     for backend in dict.fromkeys([solver if is_available(solver) else "splu", "splu"]):
         f = Factor(A, name=name, backend=backend, definite=False)
         if "n_neg" in f.stats and f.stats["n_pos"] + f.stats["n_neg"] == n:
+            if f.stats.get("n_perturbed", 0):
+                # PARDISO replaced tiny pivots by 1e-8 ||A||: its count is that of another
+                # matrix, and a pivot that small means a shift on or next to an eigenvalue
+                raise SingularMatrixError(
+                    f"{name} is numerically singular: {backend} perturbed "
+                    f"{f.stats['n_perturbed']} pivots, so its inertia proves nothing"
+                )
             return f.stats["n_pos"], f.stats["n_neg"], 0, backend
         tried.append(backend)
     raise PartcbError(
