@@ -58,8 +58,11 @@ def frequency_grid(lo: float, hi: float, n: int, resonances: np.ndarray) -> np.n
 def dense_frf(model: StructuralModel, fb: FRFBound) -> tuple[np.ndarray, np.ndarray]:
     """The complete model's FRF at ``fb.omega`` with the bound's damping (dense modes).
 
-    Returns the FRF and its round-off (``N eps`` times the sum of the terms' magnitudes,
-    plus the eigenvectors' own ``N eps`` relative error).
+    Returns the FRF and its round-off: ``2 (N + kappa) eps`` times the sum of the terms'
+    magnitudes, ``kappa = lambda_max / lambda_min`` (the modes' own error: the modal sum
+    is a solve with ``K``, accurate to ``kappa eps`` only; on a 912-DOF lattice, kappa
+    5e4, the static response was off by 1.4e-18 against a sparse solve, where ``N eps``
+    alone gave 3e-20).
     """
     lam, Phi = full_modes(model)
     a, b = fb.rayleigh or (0.0, 0.0)
@@ -72,7 +75,9 @@ def dense_frf(model: StructuralModel, fb: FRFBound) -> tuple[np.ndarray, np.ndar
     c = c1[None] + 1j * w[:, :, None] * c2[None]
     G = np.einsum("wqn,wn,np->wqp", c, 1 / d, g)
     mag = np.einsum("wqn,wn,np->wqp", np.abs(c), 1 / np.abs(d), np.abs(g))
-    return G, 2 * lam.size * np.finfo(float).eps * mag
+    pos = lam[lam > 0]
+    kappa = float(pos.max() / pos.min()) if pos.size else 1.0
+    return G, 2 * (lam.size + kappa) * np.finfo(float).eps * mag
 
 
 def bound_evidence(
