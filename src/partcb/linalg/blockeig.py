@@ -77,8 +77,15 @@ class BlockEigResult:
 
 
 def default_block(k: int) -> int:
-    """The block size for ``k`` eigenpairs: `BLOCK`, fewer for a handful of pairs."""
-    return int(min(BLOCK, max(4, k)))
+    """The block size for ``k`` eigenpairs: 8 below 40 pairs, 16 below 300, else `BLOCK`.
+
+    A wider block solves more columns per pair and holds a bigger basis (its dense
+    work); a narrower one makes more solve calls and, for many pairs, more restarts.
+    1e5 lattice, wall s (`benchmarks/blockeig.py --block`), blocks of 8/12/16/24 at 24
+    pairs: 4.1/4.1/4.5/4.9; 16/32 at 54 pairs: 7.4/8.0; at 104: 11.3/11.6; at 204:
+    18.8/19.4; at 504: 66.8/48.3 (97 against 52 solve calls). 1e4 at 204: 2.1/2.3.
+    """
+    return int(min(max(4, k), 8 if k < 40 else 16 if k < 300 else BLOCK))
 
 
 def block_eigsh(

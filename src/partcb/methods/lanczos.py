@@ -31,6 +31,8 @@ __all__ = [
     "LANCZOS_TOL_FACTOR",
     "lanczos_columns",
     "BLOCK_EIG_MIN",
+    "BLOCK_EIG_LARGE_N",
+    "uses_block",
     "block_modes",
     "SLICE_MODES",
     "slices",
@@ -105,7 +107,7 @@ def lanczos_columns(
         n_sl = slices(n_q) if sig == 0.0 else 1
         if n_sl > 1:
             X = sliced_modes(model, OPinv, n_q, a_tol, n_sl, v0, solver)
-        if X is None and n_q >= BLOCK_EIG_MIN:
+        if X is None and uses_block(n_q, N):
             X = block_modes(interior, model.M, n_q, a_tol)
         if X is None:  # one run (or the slices could not prove their count)
             with dense_one_thread():
@@ -122,13 +124,25 @@ def lanczos_columns(
 
 
 #: Modal columns from which the Lanczos start solves by blocks (`block_modes`) instead
-#: of ARPACK. ARPACK reorthogonalises with one vector at a time (memory-bound) and solves
-#: one right-hand side per step; the block method solves 32 at once (16 ms a column
-#: against 36 ms alone on the 1e5 lattice) and orthogonalises by matrix products. It
-#: solves 2-3x as many columns, so it pays only for many modes: 1e5 lattice, 200 modes,
-#: 33 s of CPU against 59 s for ARPACK (864 against 503 columns); 20 modes, 7.4 s
-#: against 6.8 s (240 against 86 columns), `benchmarks/blockeig.py`.
+#: of ARPACK, on any model. ARPACK reorthogonalises with one vector at a time
+#: (memory-bound) and solves one right-hand side per step; the block method solves a
+#: block at once (13 ms a column in blocks of 28 against 52 ms alone on the 1e5 lattice)
+#: and orthogonalises by matrix products, but solves 1.5-3x as many columns. 1e4 lattice
+#: (`benchmarks/blockeig.py`): 24 modes 0.30 s (ARPACK) against 0.33 s (blocks of 8),
+#: 104 modes 1.70 s against 1.82 s, 204 modes 2.74 s against 2.09 s.
 BLOCK_EIG_MIN = 50
+
+#: Size (DOF) from which the block method is used from `BLOCK_EIG_MIN_LARGE` columns: there a
+#: solve costs more than the dense work around it. 1e5 lattice: 24 modes 6.5 s (ARPACK, 89
+#: solves) against 4.1 s (18 blocks of 8); 54 modes 12.8 s against 7.4 s (blocks of 16).
+BLOCK_EIG_LARGE_N = 50_000
+BLOCK_EIG_MIN_LARGE = 16
+
+
+def uses_block(n_q: int, n: int) -> bool:
+    """Whether ``n_q`` modes of an ``n``-DOF model are found by blocks (else ARPACK)."""
+    return n_q >= BLOCK_EIG_MIN or (n >= BLOCK_EIG_LARGE_N and n_q >= BLOCK_EIG_MIN_LARGE)
+
 
 #: The block method's tolerance relative to ARPACK's (`block_modes`).
 BLOCK_TOL_FACTOR = 0.1
@@ -210,8 +224,8 @@ def sliced_modes(model, OPinv0, n_q: int, a_tol: float, n_sl: int, v0, solver: s
         except SingularMatrixError:
             return None  # sigma on an eigenvalue
         n_below = G.stats.get("n_neg")
-        if n_below is None:
-            return None  # no inertia from this back end: nothing proves the count
+        if n_below is None or G.stats.get("n_perturbed"):
+            return None  # no inertia from this back end, or a perturbed one: no proof
         top = float(found[-1])
         w, X = spla.eigsh(K, k=m, M=M, sigma=sigma, OPinv=G.linear_operator(), v0=v0,
                           tol=a_tol)  # fmt: skip

@@ -284,10 +284,13 @@ def choose_defaults(
     n_target = int(n_target)
     n_massive = int(np.count_nonzero(model.M.diagonal() > 0)) - len(retained)
     n_q = min(n_target + guard_columns(n_target), max(n_massive, 1))
-    from .lanczos import BLOCK_EIG_MIN, slices
+    from ..linalg.blockeig import default_block
+    from .lanczos import slices, uses_block
 
     n_sl = slices(n_q) if DEFAULT_START == "lanczos" else 1
-    lanczos = "block shift-invert Lanczos" if n_q >= BLOCK_EIG_MIN else "shift-invert Lanczos"
+    lanczos = "shift-invert Lanczos"
+    if uses_block(n_q, model.n_dof):
+        lanczos = f"block shift-invert Lanczos (blocks of {default_block(n_q)})"
     how = (
         f"the lowest modes of the full pencil by {lanczos} with K^-1 through the K_oo factor"
         + (
