@@ -455,10 +455,10 @@ def check_rom(
             frf_err = num / np.where(den > 0, den, 1.0)
 
     fb = fb_true = ref_floor = None
-    if bound and freq_hz.size and T is None:  # the bound needs the basis: say so
+    if bound and freq_hz.size and T is None and getattr(rom, "residuals", None) is None:
         notices.append(
-            "no certified FRF bound: the ROM has no basis T (write it with partcb reduce "
-            "--save-T, or save_rom(..., include_T=True))"
+            "no certified FRF bound: the ROM has no basis T and no FRF evidence (write it "
+            "with partcb reduce --evidence or --save-T)"
         )
     elif bound and freq_hz.size:
         fb, fb_true, ref_floor, more = bound_evidence(

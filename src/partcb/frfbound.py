@@ -31,6 +31,7 @@ values (an H-infinity bound of the error of every pair).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +41,13 @@ from .certify import Interior
 from .errors import CertificateError, ModelError, SingularMatrixError
 from .frfgalerkin import galerkin_bound
 from .frfmisfit import ROUNDOFF, mass_gram
-from .frfspectrum import Spectrum, certified_spectrum, damping_of, rayleigh_coefficients, rho_global
+from .frfspectrum import (
+    Spectrum,
+    certified_spectrum,
+    damping_of,
+    rayleigh_coefficients,
+    rho_global,
+)
 from .linalg import factorize
 
 __all__ = [
@@ -49,6 +56,7 @@ __all__ = [
     "Spectrum",
     "frf_error_bound",
     "residual_data",
+    "rom_residuals",
     "rayleigh_coefficients",
     "rho_global",
 ]
@@ -90,6 +98,8 @@ class ResidualData:
     spectrum : Spectrum
     sturm : dict or None
         The Sturm count that proved `spectrum` (`SturmResult.to_dict`).
+    digest : str or None
+        The model's `partcb.model.StructuralModel.digest`.
     """
 
     theta: np.ndarray
@@ -115,6 +125,7 @@ class ResidualData:
     F0: np.ndarray | None = None
     fl_F0: np.ndarray | None = None
     g2: np.ndarray | None = None
+    digest: str | None = None
 
     @property
     def xi_min(self) -> float:
@@ -237,8 +248,9 @@ class FRFBound:
 
 
 def residual_data(
-    model, rom, *, xi: float | None = None, rayleigh=None, solver: str = "auto"
-) -> ResidualData:
+    model, rom, *, xi: float | None = None, rayleigh=None, solver: str = "auto",
+    interior: Interior | None = None,
+) -> ResidualData:  # fmt: skip
     """The block solves behind `frf_error_bound` (one with K, one with M; and the closed loop).
 
     Parameters
@@ -249,10 +261,15 @@ def residual_data(
         A second-order ROM that kept its basis ``T``.
     xi, rayleigh, solver
         As in `frf_error_bound`.
+    interior : Interior, optional
+        The build's ``K^-1`` (its ``K_oo`` factor and Guyan system, shift 0): no factor
+        of K is made (`partcb.methods.reduce` with ``evidence=True``).
 
     Returns
     -------
     ResidualData
+        ``digest`` is the model's (`partcb.model.StructuralModel.digest`): a ROM file that
+        stores these data bounds its error against that model only.
     """
     T = getattr(rom, "T", None)
     if not hasattr(rom, "Phi"):
@@ -273,12 +290,16 @@ def residual_data(
     xi, a, b = damping_of(model, rom, xi, rayleigh)
     K, M = sp.csr_matrix(model.K), sp.csr_matrix(model.M)
     N = K.shape[0]
-    try:
-        F = factorize(K, solver=solver, name="K")
-    except SingularMatrixError:
-        raise CertificateError(
-            "K is singular (a free structure): the FRF bound needs a supported model"
-        ) from None
+    if interior is None or interior.shift != 0.0 or not interior.definite:
+        try:
+            F = factorize(K, solver=solver, name="K")
+        except SingularMatrixError:
+            raise CertificateError(
+                "K is singular (a free structure): the FRF bound needs a supported model"
+            ) from None
+        interior = Interior.build(
+            K, M, np.arange(N), np.zeros(0, dtype=np.int64), F, 0.0, np.zeros((N, 0))
+        )
     theta = np.asarray(rom.omega2, dtype=float)
     if np.any(theta <= 0):
         raise CertificateError("a reduced eigenvalue is not positive: K is not definite")
@@ -290,7 +311,7 @@ def residual_data(
     q = S1t.shape[1]
     has_v = bool(np.any(S2t))
     Y = np.hstack([B, S1t] + ([S2t] if has_v else []) + [MX])
-    W = F.solve(np.asfortranarray(Y))
+    W = interior.solve(np.asfortranarray(Y), interior_block=False)[0]
     # K-orthogonal projection onto span(X): coefficient Theta^-1 X' K W = Theta^-1 X' Y
     P = W - X @ ((X.T @ Y) / theta[:, None])
     unproj = np.sqrt(np.clip(np.einsum("ij,ij->j", Y, W), 0, None))  # ||W_j||_K
@@ -305,9 +326,6 @@ def residual_data(
     i1 = slice(p, p + q)
     i2 = slice(p + q, p + 2 * q) if has_v else slice(0, 0)
     iM = slice(Y.shape[1] - theta.size, Y.shape[1])
-    interior = Interior.build(
-        K, M, np.arange(N), np.zeros(0, dtype=np.int64), F, 0.0, np.zeros((N, 0))
-    )
     V_M = W[:, iM]
     # eigen-residual of ROM mode k: K^-1 r_k = -theta_k P_M,k
     e = theta * np.sqrt(np.clip(np.diag(Gam)[iM], 0, None)) + theta * fl[iM]
@@ -345,7 +363,26 @@ def residual_data(
         F0=F0,
         fl_F0=fl_F0,
         g2=g2,
+        digest=model.digest(),
     )
+
+
+def rom_residuals(model, rom, *, xi=None, rayleigh=None, solver: str = "auto") -> ResidualData:
+    """`residual_data` of ``rom``: the ones it stores (built with ``evidence=True``), or solved.
+
+    Stored data hold for the model they were computed on (same `digest`); the damping
+    (``xi``, Rayleigh) is the one asked for, since no solve depends on it.
+    """
+    d = getattr(rom, "residuals", None)
+    if d is None:
+        return residual_data(model, rom, xi=xi, rayleigh=rayleigh, solver=solver)
+    if rom.n_full != model.n_dof or d.digest != model.digest():
+        raise ModelError(
+            "the ROM's stored FRF evidence was computed on another model (its matrices or "
+            "inputs and outputs differ from this one's)"
+        )
+    xi, a, b = damping_of(model, rom, xi, rayleigh)
+    return dataclasses.replace(d, xi=xi, a=a, b=b)
 
 
 #: The old name of `partcb.frfgalerkin.galerkin_bound`.
@@ -401,7 +438,7 @@ def frf_error_bound(
         raise ModelError("omega must be a non-empty array of frequencies >= 0 [rad/s]")
     if not hasattr(rom, "Phi"):
         return _hankel_bound(model, rom, omega, xi)
-    d = data or residual_data(model, rom, xi=xi, rayleigh=rayleigh, solver=solver)
+    d = data or rom_residuals(model, rom, xi=xi, rayleigh=rayleigh, solver=solver)
     bound, floor, G_r, rho = galerkin_bound(d, omega)
     words = f"modal damping xi = {d.xi:g} on every mode"
     if d.a or d.b:

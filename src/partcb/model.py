@@ -7,6 +7,7 @@ DOF labels (node id and direction) that let users name DOF as ``"1203:UY"``.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -289,6 +290,29 @@ class StructuralModel:
             d = self.dof_dirs[i] if self.dof_dirs else ""
             out.append(f"{nd}:{d}" if nd >= 0 else str(i))
         return tuple(out)
+
+    def digest(self) -> str:
+        """SHA-256 of ``K, M, C, B0, S1, S2``: what a ROM's stored FRF evidence holds for.
+
+        Computed once per model (the matrices are not changed in place by partcb).
+        """
+        if "_digest" not in self.__dict__:
+            h = hashlib.sha256()
+            for name in ("K", "M", "C", "B0", "S1", "S2"):
+                A = getattr(self, name)
+                h.update(name.encode() + (b"-" if A is None else b"+"))
+                if A is None:
+                    continue
+                A = sp.csr_matrix(A)
+                if not A.has_canonical_format:
+                    A = A.copy()
+                    A.sum_duplicates()  # sorted indices, one entry per position
+                h.update(np.asarray(A.shape, dtype=np.int64).tobytes())
+                for a in (A.indptr, A.indices):
+                    h.update(np.asarray(a, dtype=np.int64).tobytes())
+                h.update(np.asarray(A.data, dtype=np.float64).tobytes())
+            object.__setattr__(self, "_digest", h.hexdigest())
+        return self.__dict__["_digest"]
 
     def with_(self, **changes) -> StructuralModel:
         """Return a validated copy with some fields replaced."""

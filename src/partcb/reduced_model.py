@@ -130,6 +130,9 @@ class ReducedModel:
         omega^2_j`` of every reduced eigenvalue, same order as ``omega2``
         (`partcb.certify`; for rigid-body modes the absolute error over the largest
         ``omega*^2``). Per index once a Sturm count has shown that no mode is missing.
+    residuals : ResidualData or None
+        The FRF bound's residual data, computed in the build (``evidence=True``,
+        `partcb.frfbound.residual_data`): `frf_bound` then needs no solve and no ``T``.
     """
 
     method: str
@@ -148,6 +151,7 @@ class ReducedModel:
     info: dict = field(default_factory=dict)
     xi: float | np.ndarray = 0.0
     error_bound: np.ndarray | None = None
+    residuals: object | None = field(default=None, repr=False)
 
     @property
     def n_r(self) -> int:

@@ -12,6 +12,7 @@ import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
@@ -21,6 +22,9 @@ from .errors import SingularMatrixError
 from .linalg import check_semidefinite, fix_signs, is_rigid, pencil_scale
 from .model import StructuralModel
 from .reduced_model import ROM, ReducedModel, StateSpaceROM, modal_damping, modal_state_space
+
+if TYPE_CHECKING:
+    from .certify import Interior
 
 __all__ = [
     "Basis",
@@ -52,6 +56,9 @@ class Basis:
         ``certifier(omega2, T, Phi)`` -> dict of certified bounds of the Ritz pairs
         ``(omega2, T Phi)``
         (`partcb.certify.ritz_bounds`), called by `project` on the reduced eigenpairs.
+    interior : Interior, optional
+        The build's ``K^-1`` (`partcb.certify.Interior`), for evidence computed in the
+        build (`partcb.frfbound.residual_data`).
     """
 
     T: np.ndarray
@@ -60,6 +67,7 @@ class Basis:
     certifier: Callable[[np.ndarray, np.ndarray, np.ndarray], dict] | None = field(
         default=None, repr=False, compare=False
     )
+    interior: Interior | None = field(default=None, repr=False, compare=False)
 
 
 def congruence(A: sp.spmatrix, T: np.ndarray, block: int = 16384) -> np.ndarray:

@@ -289,14 +289,14 @@ def certify_loop(model, rom, *, xi: float, g0: float, weights, omega: np.ndarray
         ``frf_bound_hinf`` (max over ``omega`` of ``||bound(w)||_F``, None where there is no
         bound), ``frf_bound_note``, and `small_gain_certificate`'s keys.
     """
-    from .frfbound import frf_error_bound, residual_data
+    from .frfbound import frf_error_bound, rom_residuals
     from .lqg import LQG_ERRORS, lqg_design
 
     out: dict = {"frf_bound_hinf": None, "frf_bound_note": None}
     data = hsv = None
     try:
         if hasattr(rom, "Phi"):
-            data = residual_data(model, rom, xi=xi)
+            data = rom_residuals(model, rom, xi=xi)
             out["frf_bound_hinf"] = frf_error_bound(model, rom, omega, data=data).hinf
         else:
             fb = frf_error_bound(model, rom, omega, xi=xi)

@@ -167,6 +167,12 @@ def _reduce(p: argparse.ArgumentParser):
         "the retained DOF's static part",
     )  # fmt: skip
     r.add_argument(
+        "--evidence", action="store_true",
+        help="also compute the FRF error bound's residual data with the build's factor (one "
+        "Sturm count) and store them in the ROM: partcb check then bounds the FRF error "
+        "with no solve and no --save-T",
+    )  # fmt: skip
+    r.add_argument(
         "--sturm", action="store_true",
         help="prove by a Sturm count (LDL' inertia of K - sigma M) that no exact mode below "
         "the certified ones is missing from the ROM",
@@ -239,6 +245,7 @@ def _request(args: argparse.Namespace) -> dict:
         "jobs": args.jobs,
         "out_of_core": args.out_of_core,
         "sturm": args.sturm,
+        "evidence": args.evidence,
     }
 
 
@@ -311,6 +318,7 @@ def _reduce_run(args: argparse.Namespace, stages: Stages):
             max_steps=args.max_steps,
             sturm=args.sturm,
             keep=args.keep,
+            evidence=args.evidence,
             # a line per step where a person watches (as the progress bars); the
             # report says how many steps it took in any case
             refine_progress=_step_line if not args.quiet and sys.stderr.isatty() else None,
@@ -352,7 +360,8 @@ def _report(args: argparse.Namespace, model, rom, times: dict) -> list[str]:
     from ..report import write_check
 
     say(args, rom_summary(rom, times=times))
-    say(args, f"wrote {args.out}" + (" (with T)" if args.save_T else ""))
+    stored = [w for w, on in (("T", args.save_T), ("FRF evidence", rom.residuals)) if on]
+    say(args, f"wrote {args.out}" + (f" (with {' and '.join(stored)})" if stored else ""))
     if args.check:
         out_dir = args.check_out
         try:  # the ROM is written: a failed report is a partial result, not a refusal

@@ -77,7 +77,9 @@ def save_rom(
     no rows without S1/S2), ``retained``, ``retained_labels``, ``xi``, ``method``,
     ``n_full``, ``settings``, ``error_bound`` (the certified relative eigenvalue error
     of every reduced eigenvalue, same order as ``eigenvalues``, where it was computed)
-    and, if asked, ``T``. A first-order ROM stores ``A, B, C,
+    and, if asked, ``T``; a ROM built with ``evidence=True`` also stores its FRF
+    residual data (``residual_*``, the arrays of `partcb.frfbound.ResidualData`, and
+    ``residual_meta``, JSON). A first-order ROM stores ``A, B, C,
     D``, ``eigenvalues`` (``|lambda|^2`` of its poles), ``method``, ``n_full``,
     ``settings``, its ``info`` (JSON) and ``form = "first_order"``.
     """
@@ -158,7 +160,51 @@ def _second_order_variables(
             variables[key] = np.asarray(v)
     if rom.error_bound is not None:
         variables["error_bound"] = np.asarray(rom.error_bound, dtype=float)
+    if rom.residuals is not None:
+        variables.update(_residual_variables(rom.residuals))
     return variables
+
+
+# The FRF evidence of a ROM built with evidence=True (`partcb.frfbound.ResidualData`):
+# its arrays as residual_<field>, the rest (and every array's shape) as JSON.
+_RESIDUAL = "residual_"
+
+
+def _residual_variables(d) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    meta: dict[str, Any] = {"shapes": {}}
+    for f in dataclasses.fields(d):
+        v = getattr(d, f.name)
+        if isinstance(v, np.ndarray):
+            out[_RESIDUAL + f.name] = np.asarray(v, dtype=float)
+            meta["shapes"][f.name] = list(v.shape)
+        elif f.name == "spectrum":
+            meta["spectrum"] = {**dataclasses.asdict(v), "lower": v.lower.tolist(),
+                                "upper": v.upper.tolist()}  # fmt: skip
+        else:
+            meta[f.name] = v
+    out[_RESIDUAL + "meta"] = json.dumps(jsonable(meta), sort_keys=True)
+    return out
+
+
+def _residuals(contents, p):
+    """The stored `ResidualData` of a ROM file, or None."""
+    from ..frfbound import ResidualData, Spectrum
+
+    raw = contents.get(_RESIDUAL + "meta")
+    if raw is None:
+        return None
+    try:
+        meta = json.loads(str(raw))
+        shapes = meta.pop("shapes")
+        arrays = {k: np.asarray(contents[_RESIDUAL + k], dtype=float).reshape(shape)
+                  for k, shape in shapes.items()}  # fmt: skip
+        spec = meta.pop("spectrum")
+        spectrum = Spectrum(np.asarray(spec.pop("lower"), dtype=float).ravel(),
+                            np.asarray(spec.pop("upper"), dtype=float).ravel(), **spec)  # fmt: skip
+        return ResidualData(**arrays, **meta, spectrum=spectrum)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{p}: the stored FRF evidence is corrupt ({exc})") from None
 
 
 def load_rom(path: str | os.PathLike) -> ROM:
@@ -271,5 +317,6 @@ def load_rom(path: str | os.PathLike) -> ROM:
         info={"settings": settings},
         xi=xi_val,
         error_bound=bound,
+        residuals=_residuals(contents, p),
         **fields,
     )

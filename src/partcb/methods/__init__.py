@@ -9,7 +9,9 @@ list of method names.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import logging
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from dataclasses import dataclass
@@ -38,6 +40,8 @@ from .sizes import (
     partitioned_size,
 )
 from .substructure import craig_bampton_basis, guyan_basis
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "Method",
@@ -175,6 +179,7 @@ def reduce(
     executor: Executor | None = None,
     keep_T: bool = True,
     keep: Literal["all", "certified"] = "all",
+    evidence: bool = False,
     **options,
 ) -> ROM:
     """Reduce a structural control model. One entry point for every method.
@@ -212,6 +217,13 @@ def reduce(
         ``"all"``: every column of the basis. ``"certified"`` (a refined partitioned
         build): only the lowest modes certified to the tolerance, plus the static part of
         the retained DOF (`keep_certified`): N_r = n_certified + n_retained (+ rigid).
+    evidence : bool
+        Also compute the FRF bound's residual data in the build, with the build's
+        ``K_oo`` factor (`partcb.frfbound.residual_data`; one Sturm count unless the
+        build made one): the ROM stores them (``residuals``, saved with it), and its FRF
+        bound then needs no solve and no ``T``, for any modal damping. Where no bound is
+        available (a free structure, a C that is not Rayleigh) the ROM has none and a
+        warning says why.
     **options
         Method-specific options (partitioned: ``fmax_hz``, ``fmax_factor``,
         ``max_modes``, ``progress``; and the refinement, `partcb.refine`: ``tol``
@@ -269,10 +281,33 @@ def reduce(
         )
         if m.first_order:
             return built
-        rom = project(model, built, method=m.name, keep_T=keep_T)
+        keep_T_ = keep_T or bool(evidence)  # the evidence needs the Ritz vectors T Phi
+        rom = project(model, built, method=m.name, keep_T=keep_T_)
         if keep == "certified":
-            rom = keep_certified(model, rom, built, keep_T=keep_T)
+            rom = keep_certified(model, rom, built, keep_T=keep_T_)
+        if evidence:
+            rom = _with_evidence(model, rom, built, solver)
+        if not keep_T:
+            rom = dataclasses.replace(rom, T=None)
     return rom
+
+
+def _with_evidence(model: StructuralModel, rom: ReducedModel, basis, solver: str) -> ReducedModel:
+    """``rom`` with its FRF residual data (`reduce`'s ``evidence``), or as it is, warned."""
+    import time
+
+    from ..errors import CertificateError
+    from ..frfbound import residual_data
+
+    t0 = time.perf_counter()
+    try:
+        d = residual_data(model, rom, xi=0.0, solver=solver, interior=basis.interior)
+    except (CertificateError, ModelError) as exc:
+        _log.warning("no FRF evidence in the ROM: %s", exc)
+        return rom
+    info = dict(rom.info)
+    info["times_s"] = {**info.get("times_s", {}), "evidence": time.perf_counter() - t0}
+    return dataclasses.replace(rom, residuals=d, info=info)
 
 
 def keep_certified(

@@ -236,7 +236,7 @@ def partitioned_basis(
     if not keep.all():
         cols = np.concatenate([keep, np.ones(Z.shape[1], dtype=bool)])
         T, is_q = T[:, cols], is_q[cols]
-    refined = certifier = None
+    refined = certifier = interior = None
     if tol or certify or sturm:
         t0 = time.perf_counter()
         psi_cols = np.flatnonzero(~is_q)[: s_dofs.size]
@@ -323,7 +323,7 @@ def partitioned_basis(
     }
     if refined is not None:
         info["refine"] = {"tol": float(tol), **refined.to_dict()}
-    return Basis(T, retained, info, certifier=certifier)
+    return Basis(T, retained, info, certifier=certifier, interior=interior)
 
 
 def _load_columns(model, subs, o, pos_o, K_o, M_oo, Z, start):
