@@ -7,12 +7,19 @@ bound's stages (the one block solve and the Sturm count, then the per-frequency 
 and the ratio. Finally ``check_rom(..., full=False)`` writes check.json and the figures
 with no full FRF solve. Times are wall-clock on whatever else runs on the machine.
 
+With ``--default-path K`` the ROM is the default path's (`partcb reduce --target-modes K`,
+one subdomain) built with ``evidence=True``: the residual data come from the build's
+``K_oo`` factor, and the bound's cost is the build's ``evidence`` stage (its block solve
+and Sturm count) plus the frequencies.
+
     PYTHONPATH=src python benchmarks/frf_bound_scaling.py --size 1e5 --out /tmp/chk1e5
+    PYTHONPATH=src python benchmarks/frf_bound_scaling.py --size 1e5 --default-path 20
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -20,7 +27,14 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-from scaling import N_MODES_TOTAL, build_case, default_subdomains, make_partition, spread_modes
+from scaling import (
+    N_MODES_TOTAL,
+    _warm,
+    build_case,
+    default_subdomains,
+    make_partition,
+    spread_modes,
+)
 
 
 def main() -> None:
@@ -29,7 +43,10 @@ def main() -> None:
     ap.add_argument("--n-freq", type=int, default=1000)
     ap.add_argument("--tol", type=float, default=0.0, help="refinement (0: the paper's basis)")
     ap.add_argument("--out", help="also run check_rom(full=False) and write its files here")
+    ap.add_argument("--default-path", type=int, metavar="K", help="the default path, K targets")
     args = ap.parse_args()
+    if args.default_path:
+        return default_path(args)
 
     from partcb.check import check_rom
     from partcb.frfbound import _galerkin_bound, residual_data
@@ -72,6 +89,40 @@ def main() -> None:
             + ", ".join(str(f) for f in files)
         )
         print(rep.bound_summary())
+
+
+def default_path(args) -> None:
+    """The default path's ROM with its evidence computed in the build (``evidence=True``)."""
+    from partcb.frfbound import _galerkin_bound
+    from partcb.methods import reduce
+    from partcb.methods.plan import choose_defaults
+    from partcb.model import retained_dofs
+    from partcb.partition import metis_partition
+
+    _warm("auto")  # MKL loaded before the clock starts, as benchmarks/rival.py
+    model, shape = build_case(args.size)
+    retained = retained_dofs(model)
+    t0 = time.perf_counter()
+    plan = choose_defaults(model, retained, n_target=args.default_path, tol=1e-6)
+    rom = reduce(model, partition=metis_partition(model, 1), retained=retained, tol=1e-6,
+                 keep_T=False, evidence=True, **plan.reduce_options())  # fmt: skip
+    t_all = time.perf_counter() - t0
+    t_ev = rom.info["times_s"]["evidence"]
+    omega = np.linspace(0, 1.2 * np.sqrt(rom.omega2[9]), args.n_freq)
+    t0 = time.perf_counter()
+    bound, _, G_r, _ = _galerkin_bound(dataclasses.replace(rom.residuals, xi=0.02), omega)
+    t_freq = time.perf_counter() - t0
+    d = rom.residuals
+    print(f"uptime: {os.getloadavg()} (load average)")
+    print(f"model: lattice {shape}, N = {model.n_dof}, N_r = {rom.n_r}, default path, "
+          f"{args.default_path} targets")  # fmt: skip
+    print(f"ROM build without the evidence:        {t_all - t_ev:8.2f} s")
+    print(f"evidence (block solve + Sturm count):  {t_ev:8.2f} s")
+    print(f"FRF bound, {omega.size} frequencies:          {t_freq:8.2f} s")
+    print(f"FRF bound total / ROM build:           {(t_ev + t_freq) / (t_all - t_ev):8.1%}")
+    print(f"Sturm count: {d.sturm}")
+    rel = bound.reshape(omega.size, -1).max(1) / np.abs(G_r).reshape(omega.size, -1).max(1)
+    print(f"bound / max|G_r|: median {np.median(rel):.2e}, max {rel.max():.2e}")
 
 
 if __name__ == "__main__":

@@ -89,7 +89,9 @@ def test_cli_reduce_evidence_then_check_writes_the_bound(lattice, tmp_path, caps
     save_model(lattice, tmp_path / "m.npz")
     rc = main(["reduce", "--model", str(tmp_path / "m.npz"), "--target-modes", "10",
                "--evidence", "--out", str(tmp_path / "r.npz")])  # fmt: skip
-    assert rc == 0 and "with FRF evidence" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert rc == 0 and "with FRF evidence" in out
+    assert "FRF evidence stored (" in out and "proved below" in out
     rc = main(["check", "--rom", str(tmp_path / "r.npz"), "--model", str(tmp_path / "m.npz"),
                "--no-full", "--xi", "0.02", "--out", str(tmp_path / "chk")])  # fmt: skip
     assert rc == 0

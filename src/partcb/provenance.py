@@ -212,6 +212,17 @@ def rom_summary(rom, *, times: Mapping[str, float] | None = None, memory: bool =
     lines.append(certificate_summary(rom.error_bound, info.get("refine"), sturm))
     if sturm is not None:
         lines.append(SturmResult.from_dict(sturm).summary())
+    ev = getattr(rom, "residuals", None)
+    if ev is not None:
+        spec = ev.spectrum
+        proved = (
+            f"{spec.upper.size} exact modes proved below {np.sqrt(spec.sigma) / (2 * np.pi):.4g} "
+            "Hz by a Sturm count"
+            if spec.sigma is not None
+            else "no Sturm count passed, so the bound takes the global spectral factor"
+        )
+        lines.append(f"FRF evidence stored ({proved}): partcb check bounds |G - G_r| "
+                     "with no solve")  # fmt: skip
     if times is None:
         times = {k: v for k, v in info.get("times_s", {}).items() if k != "total"}
     lines.append("timings [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in times.items()))
