@@ -129,7 +129,8 @@ def lanczos_columns(
 #: block at once (13 ms a column in blocks of 28 against 52 ms alone on the 1e5 lattice)
 #: and orthogonalises by matrix products, but solves 1.5-3x as many columns. 1e4 lattice
 #: (`benchmarks/blockeig.py`): 24 modes 0.30 s (ARPACK) against 0.33 s (blocks of 8),
-#: 104 modes 1.70 s against 1.82 s, 204 modes 2.74 s against 2.09 s.
+#: 104 modes 1.70 s against 1.82 s (blocks of 32) and 2.03 s (16), 204 modes 2.74 s
+#: against 2.09 s (16).
 BLOCK_EIG_MIN = 50
 
 #: Size (DOF) from which the block method is used from `BLOCK_EIG_MIN_LARGE` columns: there a
