@@ -81,8 +81,19 @@ def test_no_evidence_for_a_damping_without_bound(lattice, caplog):
     C = sp.diags(np.linspace(0.01, 0.1, lattice.n_dof)).tocsr()
     with caplog.at_level(logging.WARNING):
         rom = _build(lattice.with_(C=C), evidence=True)
-    assert rom.residuals is None
+    assert rom.residuals is None and "Rayleigh" in rom.info["evidence_error"]
     assert any("no FRF evidence" in r.message for r in caplog.records)
+
+
+def test_cli_reduce_evidence_not_reached_is_exit_3(lattice, tmp_path, capsys):
+    # the ROM is written, but the evidence asked for is missing: not exit 0
+    C = sp.diags(np.linspace(0.01, 0.1, lattice.n_dof)).tocsr()
+    save_model(lattice.with_(C=C), tmp_path / "m.npz")
+    rc = main(["reduce", "--model", str(tmp_path / "m.npz"), "--target-modes", "10",
+               "--evidence", "--out", str(tmp_path / "r.npz")])  # fmt: skip
+    err = capsys.readouterr().err
+    assert rc == 3 and (tmp_path / "r.npz").exists()
+    assert "--evidence: no FRF evidence" in err and "Rayleigh" in err
 
 
 def test_cli_reduce_evidence_then_check_writes_the_bound(lattice, tmp_path, capsys):

@@ -56,8 +56,9 @@ EXIT_INTERRUPTED = 130
 EXIT_STATUS_HELP = (
     "Exit status: 0 done, everything asked for reached; 2 refused (bad input, option or "
     "path, or the work failed), nothing written; 3 written, but not all that was asked: "
-    "--tol not reached within --max-steps, a failed --sturm count, or reduce's --check "
-    "report failed (a line on stderr says which); 130 interrupted."
+    "--tol not reached within --max-steps, a failed --sturm count, no FRF evidence for "
+    "--evidence, or reduce's --check report failed (a line on stderr says which); 130 "
+    "interrupted."
 )
 
 

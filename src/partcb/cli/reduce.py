@@ -222,6 +222,8 @@ def _reduce(p: argparse.ArgumentParser):
         unmet = _report(args, model, rom, times)
         refine = rom.info.get("refine")
         unmet += unmet_certificates(refine, rom.info.get("certificate", {}).get("sturm"))
+        if args.evidence and rom.residuals is None:
+            unmet.append(f"--evidence: no FRF evidence ({rom.info.get('evidence_error')})")
         n_cert = (refine or {}).get("n_target", 0)
         if args.tol and args.target_modes and n_cert < args.target_modes:  # --fmax-hz budget
             unmet.append(f"--target-modes {args.target_modes}: only {n_cert} modal columns")

@@ -222,8 +222,8 @@ def reduce(
         ``K_oo`` factor (`partcb.frfbound.residual_data`; one Sturm count unless the
         build made one): the ROM stores them (``residuals``, saved with it), and its FRF
         bound then needs no solve and no ``T``, for any modal damping. Where no bound is
-        available (a free structure, a C that is not Rayleigh) the ROM has none and a
-        warning says why.
+        available (a free structure, a C that is not Rayleigh) the ROM has none, a
+        warning says why, and so does ``info["evidence_error"]``.
     **options
         Method-specific options (partitioned: ``fmax_hz``, ``fmax_factor``,
         ``max_modes``, ``progress``; and the refinement, `partcb.refine`: ``tol``
@@ -304,7 +304,7 @@ def _with_evidence(model: StructuralModel, rom: ReducedModel, basis, solver: str
         d = residual_data(model, rom, xi=0.0, solver=solver, interior=basis.interior)
     except (CertificateError, ModelError) as exc:
         _log.warning("no FRF evidence in the ROM: %s", exc)
-        return rom
+        return dataclasses.replace(rom, info={**rom.info, "evidence_error": str(exc)})
     info = dict(rom.info)
     info["times_s"] = {**info.get("times_s", {}), "evidence": time.perf_counter() - t0}
     return dataclasses.replace(rom, residuals=d, info=info)
