@@ -59,6 +59,9 @@ class Basis:
     interior : Interior, optional
         The build's ``K^-1`` (`partcb.certify.Interior`), for evidence computed in the
         build (`partcb.frfbound.residual_data`).
+    grams : (ndarray, ndarray, ndarray), optional
+        ``(T, T'KT, T'MT)`` where the build computed them already (its certificate):
+        `project` uses them for this very ``T``.
     """
 
     T: np.ndarray
@@ -68,6 +71,7 @@ class Basis:
         default=None, repr=False, compare=False
     )
     interior: Interior | None = field(default=None, repr=False, compare=False)
+    grams: tuple | None = field(default=None, repr=False, compare=False)
 
 
 def congruence(A: sp.spmatrix, T: np.ndarray, block: int = 16384) -> np.ndarray:
@@ -152,8 +156,10 @@ def project(
     """
     T = basis.T
     t0 = time.perf_counter()
-    K_red = congruence(model.K, T)
-    M_red = congruence(model.M, T)
+    if basis.grams is not None and basis.grams[0] is T:
+        K_red, M_red = (g.copy() for g in basis.grams[1:])
+    else:
+        K_red, M_red = congruence(model.K, T), congruence(model.M, T)
     C_red = None if model.C is None else congruence(model.C, T)
     B_red = None if model.B0 is None else np.asarray((model.B0.T @ T).T)
     S1_red = None if model.S1 is None else np.asarray(model.S1 @ T)

@@ -236,7 +236,7 @@ def partitioned_basis(
     if not keep.all():
         cols = np.concatenate([keep, np.ones(Z.shape[1], dtype=bool)])
         T, is_q = T[:, cols], is_q[cols]
-    refined = certifier = interior = None
+    refined = certifier = interior = cache = None
     if tol or certify or sturm:
         t0 = time.perf_counter()
         psi_cols = np.flatnonzero(~is_q)[: s_dofs.size]
@@ -323,7 +323,8 @@ def partitioned_basis(
     }
     if refined is not None:
         info["refine"] = {"tol": float(tol), **refined.to_dict()}
-    return Basis(T, retained, info, certifier=certifier, interior=interior)
+    grams = None if cache is None else cache[4]  # T'KT, T'MT of this very T
+    return Basis(T, retained, info, certifier=certifier, interior=interior, grams=grams)
 
 
 def _load_columns(model, subs, o, pos_o, K_o, M_oo, Z, start):
@@ -396,7 +397,7 @@ def _certify(
     is only for bit-identical eigenpairs of the same ``T``.
     """
     if cache is not None:
-        w_c, T_c, Phi_c, b_c = cache
+        w_c, T_c, Phi_c, b_c, _ = cache
         if T is T_c and np.array_equal(omega2, w_c) and np.array_equal(Phi, Phi_c):
             return b_c
     with dense_one_thread():
@@ -424,13 +425,15 @@ def _lanczos_certificate(
 ) -> tuple[tuple | None, RefineResult | None]:
     """The certificate of a Lanczos-started basis, on the eigenpairs `project` will have.
 
-    Returns ``(cache, refined)``: the cache for `_certify` and a zero-step
+    Returns ``(cache, refined)``: the cache for `_certify` (its last item ``(T, T'KT,
+    T'MT)``, which `partcb.rom.project` then need not compute again) and a zero-step
     `partcb.refine.RefineResult` if every target is within ``tol``, else ``(None, None)``
     (the refinement takes over).
     """
     from ..rom import congruence, reduced_modes
 
-    w, Phi, _ = reduced_modes(model, congruence(model.K, T), congruence(model.M, T))
+    K_red, M_red = congruence(model.K, T), congruence(model.M, T)
+    w, Phi, _ = reduced_modes(model, K_red.copy(), M_red)
     n_q = int(is_q.sum())
     b = _certify(
         w, T, Phi, interior=interior, sturm=sturm, n_target=n_target, n_q=n_q,
@@ -442,4 +445,4 @@ def _lanczos_certificate(
     if not worst <= tol:
         return None, None
     ok = bound[:n] <= tol
-    return (w, T, Phi, b), RefineResult(T, 0, [worst], bound, n, ok, n_q)
+    return (w, T, Phi, b, (T, K_red, M_red)), RefineResult(T, 0, [worst], bound, n, ok, n_q)
