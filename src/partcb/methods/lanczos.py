@@ -32,6 +32,7 @@ __all__ = [
     "lanczos_columns",
     "BLOCK_EIG_MIN",
     "BLOCK_EIG_LARGE_N",
+    "BLOCK_EIG_MIN_LARGE",
     "uses_block",
     "block_modes",
     "SLICE_MODES",
@@ -127,15 +128,15 @@ def lanczos_columns(
 #: of ARPACK, on any model. ARPACK reorthogonalises with one vector at a time
 #: (memory-bound) and solves one right-hand side per step; the block method solves a
 #: block at once (13 ms a column in blocks of 28 against 52 ms alone on the 1e5 lattice)
-#: and orthogonalises by matrix products, but solves 1.5-3x as many columns. 1e4 lattice
-#: (`benchmarks/blockeig.py`): 24 modes 0.30 s (ARPACK) against 0.33 s (blocks of 8),
-#: 104 modes 1.70 s against 1.82 s (blocks of 32) and 2.03 s (16), 204 modes 2.74 s
-#: against 2.09 s (16).
+#: and orthogonalises by matrix products, but solves 1.5-3x as many columns. 1e4 lattice,
+#: in the build (runs alternated): 24 modes 0.50-0.66 s with either, so ARPACK stays;
+#: 104 modes 2.34 s (ARPACK) against 1.18 s (blocks of 16) and 1.55 s (32).
 BLOCK_EIG_MIN = 50
 
 #: Size (DOF) from which the block method is used from `BLOCK_EIG_MIN_LARGE` columns: there a
-#: solve costs more than the dense work around it. 1e5 lattice: 24 modes 6.5 s (ARPACK, 89
-#: solves) against 4.1 s (18 blocks of 8); 54 modes 12.8 s against 7.4 s (blocks of 16).
+#: solve costs more than the dense work around it. 1e5 lattice, 24 modes, the build's
+#: Lanczos stage (runs alternated): ARPACK 5.2-5.5 s (76-89 solves), blocks of 8 4.1-4.3 s
+#: (18 calls); stand-alone (`benchmarks/blockeig.py`) 54 modes 12.8 s against 7.4 s (16).
 BLOCK_EIG_LARGE_N = 50_000
 BLOCK_EIG_MIN_LARGE = 16
 
