@@ -358,3 +358,26 @@ def test_a_passed_count_does_not_index_a_ritz_value_whose_interval_reaches_above
     # a count at a shift above tight intervals does make them index-wise
     b4 = ritz_bounds(rom.omega2, rom.T, interior, residuals=r, proved=(4, 1.4535))
     assert b4["indexwise"] and np.all(b4["lower"][:4] <= lam[:4] * (1 + 1e-12))
+
+
+def test_interior_solve_is_k_inverse_and_its_interior_block_k_oo_inverse():
+    # K^-1 Y through the K_oo factor and the Guyan system, in column chunks (more columns
+    # than SOLVE_CHUNK), against a direct solve of K; A_o is K_oo^-1 Y_o, without the
+    # Guyan correction (the refinement's inverse-iteration block)
+    import scipy.sparse.linalg as spla
+
+    from partcb.certify import SOLVE_CHUNK, Interior
+    from partcb.linalg import factorize
+
+    model = random_model(60, seed=7, n_in=3)
+    K, M = model.K.tocsc(), model.M
+    s = np.array([3, 17, 42])
+    o = np.setdiff1d(np.arange(60), s)
+    interior = Interior.build(K, M, o, s, factorize(K[o][:, o], "splu"))
+    Y = np.random.default_rng(1).standard_normal((60, SOLVE_CHUNK + 5))
+    V, A_o = interior.solve(Y)
+    assert np.allclose(V, spla.splu(K).solve(Y), rtol=1e-10, atol=1e-12 * np.abs(V).max())
+    A_ref = spla.splu(K[o][:, o].tocsc()).solve(Y[o])
+    assert np.allclose(A_o, A_ref, rtol=1e-10, atol=1e-12 * np.abs(A_ref).max())
+    v, none = interior.solve(Y[:, 0], interior_block=False)
+    assert none is None and np.allclose(v, V[:, 0], rtol=1e-12, atol=0)

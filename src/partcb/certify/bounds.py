@@ -84,8 +84,9 @@ def ritz_residuals(
         MXJ = interior.M @ XJ if MX is None else MX[:, J]
         if not solve:
             return XJ, MXJ, None
-        VJ = interior.solve(MXJ, interior_block=False)[0] if V is None else V[:, J]
-        return XJ, MXJ, VJ
+        if V is not None:
+            return XJ, None, V[:, J].copy()
+        return XJ, None, interior.solve(MXJ, interior_block=False)[0]  # MXJ goes on return
 
     # Column chunks: at 1e6 DOF and N_r = 100 every N x k array is 0.8 GB; the residual R
     # is the only one held whole (for its Gram matrix with D), the solves are made chunk
@@ -126,9 +127,13 @@ def ritz_residuals(
     G = np.empty((k, k))
     # solve-sized chunks here: an out-of-core factor is read from disk once per solve
     for J in column_chunks(k, SOLVE_CHUNK):
-        XJ, _, VJ = cols(J, solve=True)
-        D = (VJ - XJ * mu[J]) / np.sqrt(xMx[J])  # K_sigma^-1 R: no big difference
+        XJ, _, D = cols(J, solve=True)
+        # D = K_sigma^-1 R = (V - X mu) / sqrt(x'Mx), in place: no big difference
+        D -= XJ * mu[J]
+        del XJ
+        D /= np.sqrt(xMx[J])
         G[:, J] = R.T @ D
+        del D
     del R
     G = 0.5 * (G + G.T) / np.sqrt(np.outer(rho, rho))
     return RitzResiduals(theta, sigma, rho, floor, G)

@@ -123,23 +123,28 @@ class Interior:
         if Y.ndim == 1:
             V, A_o = self.solve(Y[:, None], interior_block)
             return V[:, 0], None if A_o is None else A_o[:, 0]
+        if self.s.size and not self.definite:
+            raise CertificateError(
+                "K is singular (a free structure): certify with a shifted Interior"
+            )
         V = np.zeros_like(Y)
         A_o = np.empty((self.o.size, Y.shape[1])) if interior_block else None
         for J in column_chunks(Y.shape[1], SOLVE_CHUNK):
-            # column blocks: the solver's copies of a block, not of all N_r columns
-            A = self.factor.solve(np.asfortranarray(Y[self.o, J]))
+            # column blocks, each finished before the next: a block's copies (the
+            # solver's right-hand side, its solution, the Guyan correction) live at
+            # once, never an N x k one beside V
+            Y_o = np.empty((self.o.size, J.stop - J.start), order="F")
+            np.take(Y[:, J], self.o, axis=0, out=Y_o, mode="clip")  # unbuffered
+            if self.s.size:
+                a_s = sla.cho_solve(self._guyan(), Y[self.s, J] + self.Psi_o.T @ Y_o)
+            A = self.factor.solve(Y_o)
+            del Y_o
             if A_o is not None:
-                A_o[:, J] = A
+                A_o[:, J] = A  # before the Guyan correction
+            if self.s.size:
+                A += self.Psi_o @ a_s
+                V[self.s, J] = a_s
             V[self.o, J] = A
-        if self.s.size:
-            g = Y[self.s] + self.Psi_o.T @ Y[self.o]
-            if not self.definite:
-                raise CertificateError(
-                    "K is singular (a free structure): certify with a shifted Interior"
-                )
-            a_s = sla.cho_solve(self._guyan(), g)
-            V[self.o] += self.Psi_o @ a_s
-            V[self.s] = a_s
         return V, A_o
 
 

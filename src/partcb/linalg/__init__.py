@@ -56,7 +56,7 @@ from .spectrum import (
     n_massive,
     pencil_scale,
 )
-from .threads import dense_one_thread
+from .threads import dense_all_threads, dense_one_thread
 
 __all__ = [
     "SingularMatrixError",
@@ -84,5 +84,6 @@ __all__ = [
     "local_solver",
     "resolve_solver",
     "out_of_core",
+    "dense_all_threads",
     "dense_one_thread",
 ]

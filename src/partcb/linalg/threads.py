@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import functools
 
-__all__ = ["dense_one_thread"]
+__all__ = ["dense_one_thread", "dense_all_threads"]
 
 
 def dense_one_thread():
@@ -22,12 +22,29 @@ def dense_one_thread():
     one its spinning made a 1e4-DOF refined build 3.5x slower (8.1 s against 2.3 s with
     one thread, same run). MKL, which runs the PARDISO solves, keeps its threads.
     """
-    return _openblas().limit(limits=1)
+    return _openblas()[0].limit(limits=1)
+
+
+def dense_all_threads():
+    """A context with OpenBLAS on as many threads as it had when partcb first looked.
+
+    For the block eigen-solver's dense work (`partcb.linalg.blockeig`): products of an
+    N x ~2k basis with a block, compute-bound, where a second thread pays even beside
+    MKL's solves (1e5 lattice, 504 pairs in blocks of 32, the build's Lanczos stage:
+    65 s against 82 s on one thread).
+    """
+    pools, n = _openblas()
+    return pools.limit(limits=n)
 
 
 @functools.lru_cache(maxsize=1)
 def _openblas():
-    """The OpenBLAS thread pools, found once (inspecting the loaded libraries is slow)."""
+    """The OpenBLAS thread pools and their thread count, found once (slow to inspect).
+
+    The count is read on the first call, before partcb limits anything: the user's
+    ``OPENBLAS_NUM_THREADS`` (or the machine's cores) is kept as the ceiling.
+    """
     from threadpoolctl import ThreadpoolController
 
-    return ThreadpoolController().select(internal_api="openblas")
+    pools = ThreadpoolController().select(internal_api="openblas")
+    return pools, max([c.num_threads for c in pools.lib_controllers] or [1])

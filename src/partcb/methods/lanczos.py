@@ -16,6 +16,7 @@ import scipy.sparse as sp
 from ..certify import Interior
 from ..errors import ModelError, SingularMatrixError
 from ..linalg import (
+    dense_all_threads,
     dense_modes,
     dense_one_thread,
     eigen,
@@ -166,7 +167,7 @@ def block_modes(interior: Interior, M, n_q: int, a_tol: float) -> np.ndarray | N
         return interior.solve(Y, interior_block=False)[0]
 
     try:
-        with dense_one_thread():
+        with dense_all_threads():  # its dense products are compute-bound (see there)
             # a tenth of ARPACK's tolerance: ARPACK stops at a restart, with most pairs far
             # below its tol; the block method stops as soon as the last pair is at tol,
             # which left a certificate above 1e-6 at 200 modes of the 1e5 lattice (one
