@@ -78,64 +78,62 @@ def ritz_residuals(
     if np.any(theta - sigma <= 0):
         raise CertificateError("a Ritz value lies below the build's shift: K is indefinite")
 
-    def cols(J, solve=False):
-        # the Ritz vectors of chunk J, M times them, and (solve) K_sigma^-1 M X
-        XJ = X[:, J] if Phi is None else X @ Phi[:, J]
-        MXJ = interior.M @ XJ if MX is None else MX[:, J]
-        if not solve:
-            return XJ, MXJ, None
-        if V is not None:
-            return XJ, None, V[:, J].copy()
-        return XJ, None, interior.solve(MXJ, interior_block=False)[0]  # MXJ goes on return
-
-    # Column chunks: at 1e6 DOF and N_r = 100 every N x k array is 0.8 GB; the residual R
-    # is the only one held whole (for its Gram matrix with D), the solves are made chunk
-    # by chunk in the second pass.
+    # One pass over column chunks: at 1e6 DOF and N_r = 100 every N x k array is 0.8 GB;
+    # the residual R is the only one held whole (for its Gram matrix with D = K^-1 R).
+    # Solve-sized chunks (an out-of-core factor is read from disk once per solve), each
+    # in CHUNK-column pieces for the round-off floor's temporaries.
     # |K - sigma M| <= |K| + |sigma| |M| entrywise: the floor from the right side is a
     # little larger (safe), and |K|, |M| share K's and M's index arrays (no copies)
     Ka, Ma = _abs_entries(interior.K), _abs_entries(interior.M)
     xMx, rho, floor = np.empty(k), np.empty(k), np.empty(k)
     R = np.empty((interior.n, k), order="F")
-    for J in column_chunks(k, CHUNK):
-        XJ, MXJ, _ = cols(J)
-        KX = interior.K @ XJ - sigma * MXJ
-        # The quadratic bound is about the Rayleigh quotient of X; theta (from the dense
-        # reduced eigen-solve) may differ from it by round-off, which is added back below.
-        xMx[J] = np.einsum("ij,ij->j", XJ, MXJ)
-        rho[J] = np.einsum("ij,ij->j", XJ, KX) / xMx[J]
-        if np.any(rho[J] <= 0):
-            raise CertificateError("a Ritz vector has no positive energy: K is indefinite")
-        # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta itself
-        # is only known to a few ulps of that (dominant for low modes of stiff models).
-        Xa = np.abs(XJ)
-        MXa = Ma @ Xa
-        KXa = Ka @ Xa + abs(sigma) * MXa
-        floor[J] = (
-            16
-            * np.finfo(float).eps
-            * (
-                np.einsum("ij,ij->j", Xa, KXa) / (rho[J] * xMx[J])
-                + np.einsum("ij,ij->j", Xa, MXa) / xMx[J]
+    G = np.zeros((k, k))
+    chunks = column_chunks(k, SOLVE_CHUNK)
+    for J in chunks:
+        XJ = X[:, J] if Phi is None else X @ Phi[:, J]  # the chunk's Ritz vectors
+        MXJ = interior.M @ XJ if MX is None else MX[:, J]
+        for L in column_chunks(J.stop - J.start, CHUNK):
+            I = slice(J.start + L.start, J.start + L.stop)  # noqa: E741
+            XL, MXL = XJ[:, L], MXJ[:, L]
+            KX = interior.K @ XL - sigma * MXL
+            # The quadratic bound is about the Rayleigh quotient of X; theta (from the
+            # dense reduced eigen-solve) may differ from it by round-off, added back below.
+            xMx[I] = np.einsum("ij,ij->j", XL, MXL)
+            rho[I] = np.einsum("ij,ij->j", XL, KX) / xMx[I]
+            if np.any(rho[I] <= 0):
+                raise CertificateError("a Ritz vector has no positive energy: K is indefinite")
+            # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta
+            # itself is only known to a few ulps of that (dominant for low modes of stiff
+            # models).
+            Xa = np.abs(XL)
+            MXa = Ma @ Xa
+            KXa = Ka @ Xa + abs(sigma) * MXa
+            floor[I] = (
+                16
+                * np.finfo(float).eps
+                * (
+                    np.einsum("ij,ij->j", Xa, KXa) / (rho[I] * xMx[I])
+                    + np.einsum("ij,ij->j", Xa, MXa) / xMx[I]
+                )
             )
-        )
-        del Xa, MXa, KXa
-        # the inverted-pencil residual x sqrt(th)
-        R[:, J] = MXJ / np.sqrt(xMx[J]) - KX * (1.0 / rho[J] / np.sqrt(xMx[J]))
-        del KX
-    del Ka, Ma
-    mu = 1.0 / rho
-    G = np.empty((k, k))
-    # solve-sized chunks here: an out-of-core factor is read from disk once per solve
-    for J in column_chunks(k, SOLVE_CHUNK):
-        XJ, _, D = cols(J, solve=True)
-        # D = K_sigma^-1 R = (V - X mu) / sqrt(x'Mx), in place: no big difference
-        D -= XJ * mu[J]
+            del Xa, MXa, KXa
+            # the inverted-pencil residual x sqrt(th)
+            R[:, I] = MXL / np.sqrt(xMx[I]) - KX * (1.0 / rho[I] / np.sqrt(xMx[I]))
+            del KX, XL, MXL
+        # D = K_sigma^-1 R = (K_sigma^-1 M X - X / rho) / sqrt(x'Mx): no big difference
+        D = V[:, J].copy() if V is not None else interior.solve(MXJ, interior_block=False)[0]
+        del MXJ
+        D -= XJ * (1.0 / rho[J])
         del XJ
         D /= np.sqrt(xMx[J])
-        G[:, J] = R.T @ D
+        # G = R' K_sigma^-1 R is symmetric: its block upper triangle, J's column of it
+        G[: J.stop, J] = R[:, : J.stop].T @ D
         del D
-    del R
-    G = 0.5 * (G + G.T) / np.sqrt(np.outer(rho, rho))
+    del R, Ka, Ma
+    G = G + G.T  # the diagonal blocks twice
+    for J in chunks:
+        G[J, J] *= 0.5
+    G /= np.sqrt(np.outer(rho, rho))
     return RitzResiduals(theta, sigma, rho, floor, G)
 
 

@@ -4,7 +4,8 @@ partcb's dense work is tall and thin (N x a few hundred columns) and alternates 
 sparse solver's block solves. MKL (PARDISO) keeps its OpenMP threads spinning for a
 while after each solve and OpenBLAS does the same after each product, so on a 2-core
 machine two OpenBLAS threads contend with MKL's for the cores. One OpenBLAS thread
-leaves MKL's alone; the products lose little.
+leaves MKL's alone; the products lose little. The exception is the block eigen-solver
+for hundreds of modes, whose products are large and compute-bound (`dense_all_threads`).
 """
 
 from __future__ import annotations
@@ -28,10 +29,11 @@ def dense_one_thread():
 def dense_all_threads():
     """A context with OpenBLAS on as many threads as it had when partcb first looked.
 
-    For the block eigen-solver's dense work (`partcb.linalg.blockeig`): products of an
-    N x ~2k basis with a block, compute-bound, where a second thread pays even beside
-    MKL's solves (1e5 lattice, 504 pairs in blocks of 32, the build's Lanczos stage:
-    65 s against 82 s on one thread).
+    For the block eigen-solver's dense work from
+    `partcb.methods.lanczos.BLOCK_EIG_THREADS_MIN` modes: products of an N x ~2k basis
+    with a block, compute-bound, where a second thread pays even beside MKL's solves
+    (1e5 lattice, 504 pairs in blocks of 32, the build's Lanczos stage: 59-68 s against
+    82 s on one thread).
     """
     pools, n = _openblas()
     return pools.limit(limits=n)

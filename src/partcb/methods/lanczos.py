@@ -34,6 +34,7 @@ __all__ = [
     "BLOCK_EIG_MIN",
     "BLOCK_EIG_LARGE_N",
     "BLOCK_EIG_MIN_LARGE",
+    "BLOCK_EIG_THREADS_MIN",
     "uses_block",
     "block_modes",
     "SLICE_MODES",
@@ -147,6 +148,14 @@ def uses_block(n_q: int, n: int) -> bool:
     return n_q >= BLOCK_EIG_MIN or (n >= BLOCK_EIG_LARGE_N and n_q >= BLOCK_EIG_MIN_LARGE)
 
 
+#: Modes from which the block method's dense products run on all OpenBLAS threads
+#: (`partcb.linalg.dense_all_threads`), below which on one. There the basis is ~2k
+#: columns and each orthogonalisation product a large compute-bound one: 1e5 lattice,
+#: 504 pairs, the build's Lanczos stage 59-68 s against 82 s on one thread. At 104 pairs
+#: the two were within the noise (13.7-14.6 s against 14.1 s), and on a loaded machine
+#: a second thread had made 24 pairs 7x slower (64 s against 9 s).
+BLOCK_EIG_THREADS_MIN = 300
+
 #: The block method's tolerance relative to ARPACK's (`block_modes`).
 BLOCK_TOL_FACTOR = 0.1
 
@@ -166,8 +175,9 @@ def block_modes(interior: Interior, M, n_q: int, a_tol: float) -> np.ndarray | N
     def solve(Y):
         return interior.solve(Y, interior_block=False)[0]
 
+    threads = dense_all_threads if n_q >= BLOCK_EIG_THREADS_MIN else dense_one_thread
     try:
-        with dense_all_threads():  # its dense products are compute-bound (see there)
+        with threads():
             # a tenth of ARPACK's tolerance: ARPACK stops at a restart, with most pairs far
             # below its tol; the block method stops as soon as the last pair is at tol,
             # which left a certificate above 1e-6 at 200 modes of the 1e5 lattice (one
