@@ -88,6 +88,12 @@ def build(A: sp.spmatrix, name: str, definite: bool = True, stats: dict | None =
         ip[12] = 1
     ip[17] = -1  # report the factor's nonzeros in iparm[17]
     ip[55] = 1  # allow pardiso_getdiag (pivots, for the singularity test)
+    if os.environ.get("PARTCB_PARDISO_CNR", "") not in ("", "0"):
+        # bitwise reproducible solves (MKL's conditional numerical reproducibility): the
+        # threads of a default solve sum in a varying order, so two runs of the same
+        # build differ in the last bits. Not the default: one-vector solves took 2.2x as
+        # long (1e5 lattice: 91 ms against 41 ms; blocks of 32 about the same)
+        ip[33] = max(1, int(ps.libmkl.MKL_Get_Max_Threads()))
     ooc_mb = ooc_budget()
     if ooc_mb is not None:
         # out of core: MKL reads its in-core budget from the environment at each phase 1.
