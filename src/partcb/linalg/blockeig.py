@@ -204,15 +204,17 @@ def block_eigsh(
     return _result(theta[:k], X, res[:k], sigma, calls, columns, restarts)
 
 
-#: Rows per product of `_rotate`.
-ROWS = 8192
+#: Bytes of each row block's product in `_rotate`: 32 MB (1e4 lattice, 504 pairs: peak
+#: 364-378 MiB in blocks of 1024-2048 rows against 389 MiB in 8192, 4-8 % slower).
+ROTATE_BYTES = 32e6
 
 
 def _rotate(V: np.ndarray, m: int, S: np.ndarray) -> None:
     """``V[:, :p] = V[:, :m] @ S`` in place, by row blocks (no second N x p array)."""
     p = S.shape[1]
-    for i in range(0, V.shape[0], ROWS):
-        V[i : i + ROWS, :p] = V[i : i + ROWS, :m] @ S
+    rows = max(256, int(ROTATE_BYTES / (8 * max(p, 1))))
+    for i in range(0, V.shape[0], rows):
+        V[i : i + rows, :p] = V[i : i + rows, :m] @ S
 
 
 def _sizes(k: int, block: int | None, max_dim: int | None) -> tuple[int, int]:
