@@ -152,8 +152,9 @@ def uses_block(n_q: int, n: int) -> bool:
 #: (`partcb.linalg.dense_all_threads`), below which on one. There the basis is ~2k
 #: columns and each orthogonalisation product a large compute-bound one: 1e5 lattice,
 #: 504 pairs, the build's Lanczos stage 59-68 s against 82 s on one thread. At 104 pairs
-#: the two were within the noise (13.7-14.6 s against 14.1 s), and on a loaded machine
-#: a second thread had made 24 pairs 7x slower (64 s against 9 s).
+#: the two were within the noise (13.7-14.6 s against 14.1 s), at 204 two threads gained
+#: 2-10 % (20.0-20.1 s against 20.5-22.1 s) for 60 MB more peak memory, and on a loaded
+#: machine a second thread had made 24 pairs 7x slower (64 s against 9 s).
 BLOCK_EIG_THREADS_MIN = 300
 
 #: The block method's tolerance relative to ARPACK's (`block_modes`).
