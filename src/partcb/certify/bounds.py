@@ -93,14 +93,14 @@ def ritz_residuals(
         XJ = X[:, J] if Phi is None else X @ Phi[:, J]  # the chunk's Ritz vectors
         MXJ = interior.M @ XJ if MX is None else MX[:, J]
         for L in column_chunks(J.stop - J.start, CHUNK):
-            I = slice(J.start + L.start, J.start + L.stop)  # noqa: E741
+            P = slice(J.start + L.start, J.start + L.stop)  # the piece's columns
             XL, MXL = XJ[:, L], MXJ[:, L]
             KX = interior.K @ XL - sigma * MXL
             # The quadratic bound is about the Rayleigh quotient of X; theta (from the
             # dense reduced eigen-solve) may differ from it by round-off, added back below.
-            xMx[I] = np.einsum("ij,ij->j", XL, MXL)
-            rho[I] = np.einsum("ij,ij->j", XL, KX) / xMx[I]
-            if np.any(rho[I] <= 0):
+            xMx[P] = np.einsum("ij,ij->j", XL, MXL)
+            rho[P] = np.einsum("ij,ij->j", XL, KX) / xMx[P]
+            if np.any(rho[P] <= 0):
                 raise CertificateError("a Ritz vector has no positive energy: K is indefinite")
             # Round-off floor: the energies are sums of terms up to |x|'|K||x|, so theta
             # itself is only known to a few ulps of that (dominant for low modes of stiff
@@ -108,17 +108,17 @@ def ritz_residuals(
             Xa = np.abs(XL)
             MXa = Ma @ Xa
             KXa = Ka @ Xa + abs(sigma) * MXa
-            floor[I] = (
+            floor[P] = (
                 16
                 * np.finfo(float).eps
                 * (
-                    np.einsum("ij,ij->j", Xa, KXa) / (rho[I] * xMx[I])
-                    + np.einsum("ij,ij->j", Xa, MXa) / xMx[I]
+                    np.einsum("ij,ij->j", Xa, KXa) / (rho[P] * xMx[P])
+                    + np.einsum("ij,ij->j", Xa, MXa) / xMx[P]
                 )
             )
             del Xa, MXa, KXa
             # the inverted-pencil residual x sqrt(th)
-            R[:, I] = MXL / np.sqrt(xMx[I]) - KX * (1.0 / rho[I] / np.sqrt(xMx[I]))
+            R[:, P] = MXL / np.sqrt(xMx[P]) - KX * (1.0 / rho[P] / np.sqrt(xMx[P]))
             del KX, XL, MXL
         # D = K_sigma^-1 R = (K_sigma^-1 M X - X / rho) / sqrt(x'Mx): no big difference
         D = V[:, J].copy() if V is not None else interior.solve(MXJ, interior_block=False)[0]

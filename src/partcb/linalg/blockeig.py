@@ -205,7 +205,8 @@ def block_eigsh(
 
 
 #: Bytes of each row block's product in `_rotate`: 32 MB (1e4 lattice, 504 pairs: peak
-#: 364-378 MiB in blocks of 1024-2048 rows against 389 MiB in 8192, 4-8 % slower).
+#: 369-370 MiB against 389 MiB in blocks of 8192 rows, Lanczos stage 11.0-11.2 s against
+#: 12.1 s; blocks of 1024 rows: 364 MiB but 13.1 s).
 ROTATE_BYTES = 32e6
 
 
