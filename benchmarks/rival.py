@@ -181,6 +181,11 @@ def _best(stage, stage_args, timeout):
     return best
 
 
+def _faster(a, b):
+    """The faster of two stage records (either may be None: a timed-out child)."""
+    return b if a is None or (b is not None and b["t"] < a["t"]) else a
+
+
 def bench(n_dof, ks, args) -> list[dict]:
     recs = []
     ref = None
@@ -199,11 +204,13 @@ def bench(n_dof, ks, args) -> list[dict]:
         lob = None
         if k <= args.lobpcg_max_k:
             lob = _best(stage_lobpcg, (n_dof, k, args.solver), args.timeout)
-        p = _best(
-            stage_partcb,
-            (n_dof, k, args.solver, args.keep, args.start, args.slice_modes),
-            args.timeout,
-        )
+        p_args = (n_dof, k, args.solver, args.keep, args.start, args.slice_modes)
+        p = _best(stage_partcb, p_args, args.timeout)
+        for _ in range(args.rounds - 1):  # the sides alternated, each one's fastest kept
+            r = _faster(r, _best(stage_eigsh, (n_dof, k, args.solver), args.timeout))
+            if args.rival_one_thread:
+                r1 = _faster(r1, _best(stage_eigsh, (n_dof, k, args.solver, True), args.timeout))
+            p = _faster(p, _best(stage_partcb, p_args, args.timeout))
         rec = {
             "n_dof": r["n_dof"],
             "k": k,
@@ -275,6 +282,11 @@ def main(argv=None) -> int:
         "as partcb runs its dense products beside MKL's solver threads",
     )  # fmt: skip
     p.add_argument("--lobpcg-max-k", type=int, default=100, help="largest k for LOBPCG")
+    p.add_argument(
+        "--rounds", type=int, default=1,
+        help="run eigsh and partcb this many times each, alternated, and keep each side's "
+        "fastest (the machine's speed drifts between a row's two sides)",
+    )  # fmt: skip
     p.add_argument(
         "--reference", default="separate", choices=("separate", "rival"),
         help="separate: eigsh at max(k)+10 in its own run; rival: the rival's largest-k run",
