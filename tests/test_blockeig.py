@@ -104,3 +104,35 @@ def test_dense_threads_one_below_wide_min_all_from_it():
     with dense_threads(WIDE_MIN):
         assert set(counts()) == {n}
     assert counts() == before
+
+
+def test_one_pass_against_old_blocks_unless_dgks_asks_for_two():
+    from partcb.linalg.blockeig import _orthogonalise
+
+    rng = np.random.default_rng(7)
+    n, lo, m, b = 300, 40, 48, 4
+    M = sp.diags(rng.uniform(0.5, 2.0, n)).tocsr()
+    V, _ = np.linalg.qr(np.sqrt(M.diagonal())[:, None] * rng.standard_normal((n, m)))
+    V /= np.sqrt(M.diagonal())[:, None]  # M-orthonormal: V' M V = I
+    np.testing.assert_allclose(V.T @ (M @ V), np.eye(m), atol=1e-13)
+    # a block almost in span(V[:, :lo]): one pass against the old blocks would leave
+    # ~eps * 1e8 of it behind, which only the second (DGKS) pass removes
+    old, local = rng.standard_normal((lo, b)), np.ones((m - lo, b))
+    W0 = V[:, :lo] @ old + V[:, lo:] @ local + 1e-8 * rng.standard_normal((n, b))
+    W = W0.copy()
+    h = _orthogonalise(W, M, V, lo, m)
+    np.testing.assert_allclose(W0 - V @ h, W, atol=1e-13)  # W = W0 - V h (the recurrence)
+    ortho = np.abs(V.T @ (M @ W)).max() / np.linalg.norm(W, axis=0).min()
+    assert ortho < 1e-12
+
+
+def test_a_lumped_mass_gives_the_pairs_of_the_sparse_one():
+    # a diagonal M is applied as a row scaling: the same pairs as through the CSR product
+    from partcb.linalg.blockeig import _Diagonal, _lumped
+
+    K, M, _ = _pencil(300, seed=8)
+    assert isinstance(_lumped(M), _Diagonal) and _lumped(K) is K
+    a = block_eigsh(_solver(K, M, 0.0), M, 10, tol=1e-10)
+    b = block_eigsh(_solver(K, M, 0.0), M.toarray(), 10, tol=1e-10)  # dense: not lumped
+    np.testing.assert_allclose(a.omega2, b.omega2, rtol=1e-13)
+    np.testing.assert_allclose(np.abs(a.X.T @ (M @ b.X)), np.eye(10), atol=1e-9)

@@ -7,14 +7,16 @@ eigenvalues ``theta = 1 / (lambda - sigma)`` are the eigenvalues ``lambda`` just
 ``sigma``: for ``sigma`` below the spectrum (``0`` for a positive definite K, a negative
 mass shift for a singular one) the lowest.
 
-The method is block Lanczos with full M-reorthogonalisation (classical Gram-Schmidt,
-twice), the projected matrix kept whole (so the restarted basis needs no tridiagonal
-form) and a thick restart on the Ritz vectors of the largest ``theta`` (the Krylov-Schur
-restart of Stewart, SIAM J. Matrix Anal. Appl. 23, 2001; block form as in Zhou & Saad,
-SIAM J. Matrix Anal. Appl. 29, 2008). A Ritz pair ``(theta, y)`` has the residual
-``A y - theta y = W R s_b`` (``W`` the next block, ``s_b`` the last block's rows of the
-Ritz vector's coordinates), known without a solve; it converges when that is at most
-``tol * theta`` in the M norm, the criterion of ARPACK's ``tol``.
+The method is block Lanczos with full M-reorthogonalisation (classical Gram-Schmidt:
+twice against the blocks the recurrence couples, once against the rest unless the DGKS
+test asks for a second pass, `_orthogonalise`), the projected matrix kept whole (so the
+restarted basis needs no tridiagonal form) and a thick restart on the Ritz vectors of
+the largest ``theta`` (the Krylov-Schur restart of Stewart, SIAM J. Matrix Anal. Appl.
+23, 2001; block form as in Zhou & Saad, SIAM J. Matrix Anal. Appl. 29, 2008). A Ritz
+pair ``(theta, y)`` has the residual ``A y - theta y = W R s_b`` (``W`` the next block,
+``s_b`` the last block's rows of the Ritz vector's coordinates), known without a solve;
+it converges when that is at most ``tol * theta`` in the M norm, the criterion of
+ARPACK's ``tol``.
 """
 
 from __future__ import annotations
@@ -138,6 +140,7 @@ def block_eigsh(
         If ``max_restarts`` restarts leave a pair above ``tol``.
     """
     N = M.shape[0]
+    M = _lumped(M)
     b, m_max = _sizes(k, block, max_dim)
     if not fits(N, k, block, max_dim):
         raise ValueError(
@@ -145,22 +148,22 @@ def block_eigsh(
             f"the space has {N}: use a dense eigen-solver"
         )
     rng = np.random.default_rng(seed)
-    V = np.empty((N, m_max + b), order="F")
+    # the basis as the transpose of a C-ordered buffer: its first k columns are the
+    # buffer's head, which `ndarray.resize` keeps in place at the end (no copy of X)
+    Vt = np.empty((m_max + b, N))
+    V = Vt.T
     H = np.zeros((m_max + b, m_max + b))
     V[:, :b], _, MV = _m_orthonormalise(rng.standard_normal((N, b)), M, V[:, :0], rng)
     calls = columns = restarts = since = 0
     every = 1 + k // (4 * b)
     j = 0  # the block V[:, j:j+b] is the one expanded next
+    lo = 0  # A V[:, j:j+b] couples to V[:, lo:j+b] only, in exact arithmetic
     while True:
         W = np.asfortranarray(solve(MV))
         calls, columns = calls + 1, columns + b
         m = j + b
         Vm = V[:, :m]
-        h = np.zeros((m, b))
-        for _ in range(2):  # CGS2: one pass leaves ~eps * ||A|| / theta_min behind
-            c = Vm.T @ (M @ W)
-            W -= Vm @ c
-            h += c
+        h = _orthogonalise(W, M, V, lo, m)
         W, R, MV = _m_orthonormalise(W, M, Vm, rng)
         H[:m, j:m] = h
         H[j:m, :m] = h.T
@@ -170,7 +173,7 @@ def block_eigsh(
             # the projected eigen-solve is the dense cost that grows with m: convergence
             # is checked every `every` blocks, and always before a restart
             _extend(V, H, W, R, j, m, b)
-            j = m
+            lo, j = j, m
             continue
         since = 0
         p = _kept(k, m, b) if full else k
@@ -180,7 +183,7 @@ def block_eigsh(
             break
         if not full:
             _extend(V, H, W, R, j, m, b)
-            j = m
+            lo, j = j, m
             continue
         if restarts == max_restarts:
             raise BlockEigNoConvergence(
@@ -196,11 +199,12 @@ def block_eigsh(
         H[:p, :p] = np.diag(theta[:p])
         H[p : p + b, :p] = C
         H[:p, p : p + b] = C.T
-        j = p
+        lo, j = 0, p  # the new block couples to every kept Ritz vector
         restarts += 1
     _rotate(V, m, S[:, :k])
-    X = V[:, :k].copy(order="F")
     del V, Vm
+    Vt.resize((k, N), refcheck=False)  # realloc shrinks in place; no view of it is left
+    X = Vt.T
     return _result(theta[:k], X, res[:k], sigma, calls, columns, restarts)
 
 
@@ -208,6 +212,72 @@ def block_eigsh(
 #: 369-370 MiB against 389 MiB in blocks of 8192 rows, Lanczos stage 11.0-11.2 s against
 #: 12.1 s; blocks of 1024 rows: 364 MiB but 13.1 s).
 ROTATE_BYTES = 32e6
+
+
+@dataclass(frozen=True)
+class _Diagonal:
+    """A diagonal (lumped) mass matrix: ``M @ W`` as a row scaling."""
+
+    d: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.d.size, self.d.size)
+
+    def __matmul__(self, W: np.ndarray) -> np.ndarray:
+        return self.d[:, None] * W if W.ndim == 2 else self.d * W
+
+
+def _lumped(M):
+    """``M`` as a `_Diagonal` if it is a sparse diagonal matrix, else unchanged.
+
+    The basis products ``M @ W`` are several per block; scipy's CSR product copies a
+    Fortran-ordered block to C order first (1e5 lattice, 16 columns: 6.2 ms against
+    1.2 ms for the row scaling, 32: 13.5 against 2.3 ms).
+    """
+    if not sp.issparse(M) or M.nnz > M.shape[0]:
+        return M
+    A = sp.csr_matrix(M)
+    rows = np.repeat(np.arange(A.shape[0]), np.diff(A.indptr))
+    return _Diagonal(A.diagonal()) if np.array_equal(rows, A.indices) else M
+
+
+#: DGKS criterion (Daniel, Gragg, Kaufman & Stewart, Math. Comp. 30, 1976): a pass of
+#: Gram-Schmidt that leaves less than this fraction of a column's norm is repeated.
+DGKS = 1 / np.sqrt(2)
+
+
+def _orthogonalise(W: np.ndarray, M, V: np.ndarray, lo: int, m: int) -> np.ndarray:
+    """``W -= V[:, :m] h`` with ``W`` M-orthogonal to ``V[:, :m]``; returns ``h``.
+
+    In exact arithmetic ``W = A V[:, j:m]`` has components along ``V[:, lo:m]`` only (the
+    block three-term recurrence; ``lo = 0`` right after a thick restart, where the first
+    new block couples to every kept Ritz vector). Those large components go by classical
+    Gram-Schmidt twice on the few local columns; what is left along the older ones is
+    of the order of round-off, which one pass against them removes; a second pass,
+    against the whole basis, only where the DGKS test says that pass cancelled much of
+    a column. Full CGS2 against the
+    whole basis took twice the dense products for the same orthogonality.
+    """
+    h = np.zeros((m, W.shape[1]))
+    VL = V[:, lo:m]
+    for _ in range(2):  # the local blocks: one pass leaves ~eps * ||A|| / theta behind
+        c = VL.T @ (M @ W)
+        W -= VL @ c
+        h[lo:] += c
+    if lo:
+        MW = M @ W
+        before = np.einsum("ij,ij->j", W, MW)
+        c = V[:, :lo].T @ MW
+        W -= V[:, :lo] @ c
+        h[:lo] += c
+        # Pythagoras: the norm left, without another product with M
+        if np.any(before - np.einsum("ij,ij->j", c, c) < DGKS**2 * before):
+            # much cancelled: the round-off of that pass is along every column, local too
+            c = V[:, :m].T @ (M @ W)
+            W -= V[:, :m] @ c
+            h += c
+    return h
 
 
 def _rotate(V: np.ndarray, m: int, S: np.ndarray) -> None:
