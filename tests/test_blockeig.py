@@ -136,3 +136,16 @@ def test_a_lumped_mass_gives_the_pairs_of_the_sparse_one():
     b = block_eigsh(_solver(K, M, 0.0), M.toarray(), 10, tol=1e-10)  # dense: not lumped
     np.testing.assert_allclose(a.omega2, b.omega2, rtol=1e-13)
     np.testing.assert_allclose(np.abs(a.X.T @ (M @ b.X)), np.eye(10), atol=1e-9)
+
+
+def test_hundreds_of_pairs_restart_with_a_quarter_kept():
+    from partcb.linalg.blockeig import KEEP_QUARTER_MIN, _kept
+
+    k = KEEP_QUARTER_MIN
+    assert _kept(k, k + 200, 32) == k + 50 and _kept(k - 1, k + 199, 16) == k - 1 + 100
+    K, M, _ = _pencil(1000, seed=9)
+    ref = sla.eigh(K.toarray(), M.toarray(), eigvals_only=True)[:k]
+    r = block_eigsh(_solver(K, M, 0.0), M, k, tol=1e-9, max_dim=k + 128)
+    assert r.n_restarts > 0
+    np.testing.assert_allclose(r.omega2, ref, rtol=1e-10)
+    np.testing.assert_allclose(r.X.T @ (M @ r.X), np.eye(k), atol=1e-10)

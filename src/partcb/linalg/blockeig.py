@@ -301,9 +301,21 @@ def fits(N: int, k: int, block: int | None = None, max_dim: int | None = None) -
     return 0 < k and m_max + b <= N
 
 
+#: Pairs from which a thick restart keeps a quarter of the unwanted Ritz vectors, not half.
+#: Fewer kept vectors make each restart's rotation ``V S`` (N m p) cheaper and leave more
+#: room before the next one, for a few more solves. 1e5 lattice, stand-alone, alternated
+#: (2026-12-24): 510 pairs 57.7 and 51.6 s (59 calls, 2 restarts) against 61.1 and
+#: 58.8 s (56 calls, 3 restarts); 204 pairs 19.6 and 19.2 s against 23.4 and 18.5 s.
+KEEP_QUARTER_MIN = 300
+
+
 def _kept(k: int, m: int, b: int) -> int:
-    """Ritz vectors kept at a restart: the ``k`` wanted, half the rest, one block free."""
-    return int(min(m - b, k + max(b, (m - k) // 2)))
+    """Ritz vectors kept at a restart: the ``k`` wanted, part of the rest, one block free.
+
+    Half of the rest, a quarter from `KEEP_QUARTER_MIN` pairs.
+    """
+    share = 4 if k >= KEEP_QUARTER_MIN else 2
+    return int(min(m - b, k + max(b, (m - k) // share)))
 
 
 def _extend(V, H, W, R, j, m, b) -> None:
