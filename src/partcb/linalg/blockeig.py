@@ -203,7 +203,10 @@ def block_eigsh(
         restarts += 1
     _rotate(V, m, S[:, :k])
     del V, Vm
-    Vt.resize((k, N), refcheck=False)  # realloc shrinks in place; no view of it is left
+    try:
+        Vt.resize((k, N))  # realloc shrinks it in place
+    except ValueError:  # a view of it is still alive (a debugger's frame): copy instead
+        Vt = Vt[:k].copy()
     X = Vt.T
     return _result(theta[:k], X, res[:k], sigma, calls, columns, restarts)
 
@@ -256,8 +259,8 @@ def _orthogonalise(W: np.ndarray, M, V: np.ndarray, lo: int, m: int) -> np.ndarr
     Gram-Schmidt twice on the few local columns; what is left along the older ones is
     of the order of round-off, which one pass against them removes; a second pass,
     against the whole basis, only where the DGKS test says that pass cancelled much of
-    a column. Full CGS2 against the
-    whole basis took twice the dense products for the same orthogonality.
+    a column. Two full passes (CGS2) took twice the dense products for the same
+    orthogonality.
     """
     h = np.zeros((m, W.shape[1]))
     VL = V[:, lo:m]
