@@ -149,3 +149,19 @@ def test_hundreds_of_pairs_restart_with_a_quarter_kept():
     assert r.n_restarts > 0
     np.testing.assert_allclose(r.omega2, ref, rtol=1e-10)
     np.testing.assert_allclose(r.X.T @ (M @ r.X), np.eye(k), atol=1e-10)
+
+
+def test_a_bound_on_the_targets_stops_early_and_holds():
+    # a double eigenvalue among the targets: the cluster's Kahan bound, not its members'
+    # tiny gap, decides; the guard pairs above the targets need only be good enough
+    # for the gap below the last target
+    rng = np.random.default_rng(10)
+    lam = np.sort(np.concatenate([[5.0, 5.0], rng.uniform(1.0, 1e3, 498)]))
+    K, M, lam = _pencil(500, seed=10, lam=lam)
+    n, bound_tol = 12, 1e-8
+    full = block_eigsh(_solver(K, M, 0.0), M, 16, tol=1e-12, block=4)
+    r = block_eigsh(_solver(K, M, 0.0), M, 16, tol=1e-12, block=4, bound=(n, bound_tol, K))
+    assert r.n_calls < full.n_calls
+    err = (r.omega2[:n] - lam[:n]) / lam[:n]
+    assert (err >= -1e-13).all() and err.max() <= bound_tol  # Ritz values lie above
+    assert r.residual[:n].max() > 1e-12  # stopped by the bound, not by the residual test

@@ -10,10 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ..errors import CertificateError
+from ..linalg.spectrum import gap_bounds, residual_clusters
 from .interior import SOLVE_CHUNK, Interior, column_chunks
 
 __all__ = ["CHUNK", "RitzResiduals", "ritz_residuals", "ritz_bounds"]
@@ -27,18 +27,6 @@ def _abs_entries(A: sp.spmatrix) -> sp.csr_matrix:
     if getattr(A, "format", None) != "csr":
         return abs(sp.csr_matrix(A))
     return sp.csr_matrix((np.abs(A.data), A.indices, A.indptr), shape=A.shape, copy=False)
-
-
-def _clusters(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
-    """Runs of consecutive intervals ``[lo_j, hi_j]`` (descending in j) that overlap."""
-    groups, start = [], 0
-    for j in range(1, lo.size):
-        if hi[j] < lo[j - 1]:  # disjoint from the run above it
-            groups.append(np.arange(start, j))
-            start = j
-    if lo.size:
-        groups.append(np.arange(start, lo.size))
-    return groups
 
 
 @dataclass(frozen=True)
@@ -195,31 +183,13 @@ def ritz_bounds(
     k = theta.size
     th = r.rho
     mu = 1.0 / th
-    eps = np.sqrt(np.clip(np.diag(G), 0.0, None))
-    lo, hi = mu - eps, mu + eps
-    e = np.empty(k)
-    e_lin = np.empty(k)
-    groups = _clusters(lo, hi)
-    spread = [float(np.sqrt(max(sla.eigvalsh(G[np.ix_(g, g)])[-1], 0.0))) for g in groups]
+    groups, spread, eps = residual_clusters(mu, G)
     n_pr, sig_pr = proved if proved is not None else (0, None)
     if n_pr and not _below(groups, spread, mu, n_pr, r, sig_pr):
         n_pr = 0  # the count holds, but it does not tell which Ritz value is which mode
-    for c, idx in enumerate(groups):
-        # Kahan: the block residual norm bounds every member of a cluster
-        eps_c = spread[c]
-        e_lin[idx] = eps_c
-        # gaps to the neighbouring clusters' intervals (mu descends as j ascends)
-        up = np.inf if c == 0 else lo[groups[c - 1]].min() - mu[idx].max()
-        if idx.min() < n_pr <= idx.max():
-            down = -np.inf  # the proof ends inside the cluster: no gap known
-        elif idx.max() == n_pr - 1:
-            down = mu[idx].min() - 1.0 / (sig_pr - sigma)  # lambda_{n+1} >= sigma, proved
-        elif c + 1 < len(groups):
-            down = mu[idx].min() - hi[groups[c + 1]].max()
-        else:
-            down = -np.inf  # the highest Ritz value: nothing proves a gap below it
-        gap = min(up, down)
-        e[idx] = min(eps_c, eps_c**2 / gap) if gap > 0 else eps_c
+    # lambda_{n+1} >= sigma (proved): 1 / (sig_pr - sigma) in mu
+    mu_pr = 1.0 / (sig_pr - sigma) if n_pr else None
+    e, e_lin = gap_bounds(mu, eps, groups, spread, n_pr, mu_pr)
     out = {}
     for key, ee in (("error_bound", e), ("linear_bound", e_lin)):
         # certified lower bound of lambda_j: from the Rayleigh quotient, less round-off

@@ -29,6 +29,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ..errors import PartcbError
+from .spectrum import gap_bounds, residual_clusters
 
 __all__ = ["BlockEigResult", "BlockEigNoConvergence", "block_eigsh", "default_block", "fits"]
 
@@ -101,6 +102,7 @@ def block_eigsh(
     max_dim: int | None = None,
     max_restarts: int = 200,
     seed: int = SEED,
+    bound: tuple[int, float, sp.spmatrix] | None = None,
 ) -> BlockEigResult:
     """The ``k`` eigenpairs of ``K x = lambda M x`` nearest above ``sigma``, by block solves.
 
@@ -127,6 +129,12 @@ def block_eigsh(
         Restarts before `BlockEigNoConvergence`.
     seed : int
         Seed of the random start block.
+    bound : (n, bound_tol, K), optional
+        Also stop once the lowest ``n`` pairs' error bounds, as the certificate will
+        compute them (`partcb.linalg.spectrum.gap_bounds`: Kahan per cluster, Kato-Temple
+        with the gap to the neighbouring intervals, residuals in the ``K - sigma M``
+        energy norm), are at most ``bound_tol`` relative. The pairs above ``n`` (a
+        guard) then need only be good enough for the gap below the ``n``-th.
 
     Returns
     -------
@@ -179,7 +187,9 @@ def block_eigsh(
         p = _kept(k, m, b) if full else k
         theta, S = _top_pairs(H[:m, :m], p)
         res = np.linalg.norm(R @ S[j:m, :], axis=0) / np.abs(theta)
-        if np.all(res[:k] <= tol):
+        if np.all(res[:k] <= tol) or (
+            bound is not None and _bounded(theta[:k], R @ S[j:m, :k], W, M, sigma, bound)
+        ):
             break
         if not full:
             _extend(V, H, W, R, j, m, b)
@@ -281,6 +291,27 @@ def _orthogonalise(W: np.ndarray, M, V: np.ndarray, lo: int, m: int) -> np.ndarr
             W -= V[:, :m] @ c
             h += c
     return h
+
+
+def _bounded(theta, Z, W, M, sigma, bound) -> bool:
+    """Whether the lowest ``n`` pairs' certificate bounds are at most ``bound_tol``.
+
+    The residual of pair ``y`` is ``W Z[:, y]`` (the Krylov relation); the certificate
+    measures it in the ``K - sigma M`` norm, scaled by ``sqrt(theta)`` (`ritz_residuals`).
+    """
+    n, bound_tol, K = bound
+    KW = K @ W - sigma * (M @ W)
+    Gw = W.T @ KW
+    G = Z.T @ (0.5 * (Gw + Gw.T)) @ Z
+    r = np.sqrt(theta)
+    G *= np.outer(r, r)
+    groups, spread, eps = residual_clusters(theta, G)
+    e, _ = gap_bounds(theta, eps, groups, spread)
+    # relative in lambda, as `partcb.certify.ritz_bounds` reports it
+    lower = 1.0 / (theta + e) + sigma
+    absolute = 1.0 / theta - 1.0 / (theta + e)
+    scale = np.where(lower > 0, lower, sigma + 1.0 / theta.min())  # rigid: to the largest
+    return bool(np.all(absolute[:n] <= bound_tol * scale[:n]))
 
 
 def _rotate(V: np.ndarray, m: int, S: np.ndarray) -> None:

@@ -81,14 +81,18 @@ def build(A: sp.spmatrix, name: str, definite: bool = True, stats: dict | None =
     ps = PyPardisoSolver(mtype=mtype)
     ip = ps.iparm
     ip[0] = 1  # use the values below, not PARDISO's defaults for everything
-    ip[1] = 2  # nested-dissection ordering (METIS)
+    cnr = os.environ.get("PARTCB_PARDISO_CNR", "") not in ("", "0")
+    # nested-dissection ordering (METIS), its OpenMP version unless bitwise reproducible
+    # solves are asked for (MKL forbids it with CNR). The same permutation; 1e5 lattice,
+    # the analysis phase 0.8-1.0 s against 1.2-1.6 s, alternated (2026-12-24)
+    ip[1] = 2 if cnr else 3
     if not definite:
         ip[9] = 8  # pivot perturbation 1e-8, Bunch-Kaufman pivoting
         ip[10] = 1  # scaling and weighted matching: MKL's advice for indefinite matrices
         ip[12] = 1
     ip[17] = -1  # report the factor's nonzeros in iparm[17]
     ip[55] = 1  # allow pardiso_getdiag (pivots, for the singularity test)
-    if os.environ.get("PARTCB_PARDISO_CNR", "") not in ("", "0"):
+    if cnr:
         # bitwise reproducible solves (MKL's conditional numerical reproducibility): the
         # threads of a default solve sum in a varying order, so two runs of the same
         # build differ in the last bits. Not the default: one-vector solves took 2.2x as

@@ -1,8 +1,9 @@
-"""Spectrum rules: rigid-body modes, the spectrum's scale, the mass shift, eigenvector signs."""
+"""Spectrum rules: rigid-body modes, scale, mass shift, signs, Ritz values' residual bounds."""
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 
 from ..errors import IndefiniteError
@@ -15,6 +16,8 @@ __all__ = [
     "check_semidefinite",
     "mass_shift",
     "is_rigid",
+    "residual_clusters",
+    "gap_bounds",
 ]
 
 #: An eigenvalue is rigid-body (zero) when ``|omega^2| <= RIGID_RTOL * max |omega^2|``:
@@ -115,3 +118,87 @@ def is_rigid(omega2: np.ndarray, scale: float | None = None) -> np.ndarray:
     if scale is None:
         scale = float(w.max(initial=0.0))
     return w <= RIGID_RTOL * scale
+
+
+def residual_clusters(
+    mu: np.ndarray, G: np.ndarray
+) -> tuple[list[np.ndarray], list[float], np.ndarray]:
+    """The Ritz values' residual intervals, their clusters and each cluster's Kahan bound.
+
+    Parameters
+    ----------
+    mu : ndarray, shape (k,)
+        Ritz values of a self-adjoint operator, descending.
+    G : ndarray, shape (k, k)
+        Gram matrix of their residuals (in the operator's inner product).
+
+    Returns
+    -------
+    groups : list of ndarray
+        Runs of consecutive indices whose intervals ``mu_j +- ||s_j||`` overlap.
+    spread : list of float
+        Each run's block residual norm ``||S_c||_2``: the interval of that width around
+        every member holds as many exact eigenvalues as the run has members (Kahan).
+    eps : ndarray, shape (k,)
+        The residual norms ``||s_j||``.
+    """
+    eps = np.sqrt(np.clip(np.diag(G), 0.0, None))
+    lo, hi = mu - eps, mu + eps
+    groups, start = [], 0
+    for j in range(1, mu.size):
+        if hi[j] < lo[j - 1]:  # disjoint from the run above it
+            groups.append(np.arange(start, j))
+            start = j
+    if mu.size:
+        groups.append(np.arange(start, mu.size))
+    spread = [float(np.sqrt(max(sla.eigvalsh(G[np.ix_(g, g)])[-1], 0.0))) for g in groups]
+    return groups, spread, eps
+
+
+def gap_bounds(
+    mu: np.ndarray,
+    eps: np.ndarray,
+    groups: list[np.ndarray],
+    spread: list[float],
+    n_proved: int = 0,
+    mu_proved: float | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Absolute bounds of Ritz values ``mu`` (descending): Kato-Temple where a gap is known.
+
+    Each cluster's members get ``min(s, s^2 / gap)`` (``s`` its Kahan bound, the gap to
+    the neighbouring clusters' intervals), or ``s`` where no gap is known: below the
+    lowest cluster, or inside a proof that ends within a cluster.
+
+    Parameters
+    ----------
+    mu, eps, groups, spread
+        As `residual_clusters` returns them.
+    n_proved : int
+        A count proves that exactly ``n_proved`` exact eigenvalues lie above
+        ``mu_proved``: the gap below the cluster that ends at index ``n_proved - 1`` is to
+        ``mu_proved``.
+    mu_proved : float, optional
+        The proven separation (with ``n_proved``).
+
+    Returns
+    -------
+    bound, linear : ndarray, shape (k,)
+        The bounds with gaps, and the Kahan bounds alone.
+    """
+    lo, hi = mu - eps, mu + eps
+    e, e_lin = np.empty(mu.size), np.empty(mu.size)
+    for c, idx in enumerate(groups):
+        s = spread[c]
+        e_lin[idx] = s
+        up = np.inf if c == 0 else lo[groups[c - 1]].min() - mu[idx].max()
+        if idx.min() < n_proved <= idx.max():
+            down = -np.inf  # the proof ends inside the cluster: no gap known
+        elif n_proved and idx.max() == n_proved - 1:
+            down = mu[idx].min() - mu_proved
+        elif c + 1 < len(groups):
+            down = mu[idx].min() - hi[groups[c + 1]].max()
+        else:
+            down = -np.inf  # the lowest cluster: nothing proves a gap below it
+        gap = min(up, down)
+        e[idx] = min(s, s**2 / gap) if gap > 0 else s
+    return e, e_lin

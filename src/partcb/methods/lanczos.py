@@ -80,6 +80,7 @@ def lanczos_columns(
     T: np.ndarray,
     tol: float,
     solver: str = "auto",
+    n_target: int | None = None,
 ) -> np.ndarray:
     """Modal columns of ``start="lanczos"``: the lowest ``n_q`` modes less their ``Psi`` part.
 
@@ -88,6 +89,8 @@ def lanczos_columns(
     through the ``K_oo`` factor (`Interior.solve`: no factor of K), a fixed start vector,
     a tolerance of ``LANCZOS_TOL_FACTOR * sqrt(tol)``. Each mode ``x`` enters as
     ``x_o - Psi_o x_s``, which vanishes on the retained DOF: ``span(T)`` holds the modes.
+    With ``n_target`` the block solver also stops as soon as the lowest ``n_target``
+    modes' certificate bounds are within ``BOUND_TOL_FACTOR * tol``.
     """
     import scipy.sparse.linalg as spla
 
@@ -110,7 +113,8 @@ def lanczos_columns(
         if n_sl > 1:
             X = sliced_modes(model, OPinv, n_q, a_tol, n_sl, v0, solver)
         if X is None and uses_block(n_q, N):
-            X = block_modes(interior, model.M, n_q, a_tol)
+            bound = (n_target, BOUND_TOL_FACTOR * tol) if n_target and tol else None
+            X = block_modes(interior, model.M, n_q, a_tol, bound)
         if X is None:  # one run (or the slices could not prove their count)
             with dense_one_thread():
                 w, X = spla.eigsh(model.K, k=n_q, M=model.M, sigma=sig, OPinv=OPinv,
@@ -161,10 +165,23 @@ def uses_block(n_q: int, n: int) -> bool:
 
 #: The block method's tolerance relative to ARPACK's (`block_modes`).
 BLOCK_TOL_FACTOR = 0.1
+#: The block method's bound on the targets relative to the certificate's ``tol``. The
+#: certificate bounds the ROM's own Ritz pairs (the block's Ritz vectors with the static
+#: modes beside them) from their own residuals, not from the Krylov relation; on the
+#: lattices its bounds came out equal to the block method's estimate at the stop (1e5,
+#: 24 modes: 1.27e-9 both; 1e4, 204 and 504 modes: 1.25e-7 and 2.31e-7 both), so half
+#: of ``tol`` leaves room for a difference without a refinement step.
+BOUND_TOL_FACTOR = 0.5
 
 
-def block_modes(interior: Interior, M, n_q: int, a_tol: float) -> np.ndarray | None:
+def block_modes(
+    interior: Interior, M, n_q: int, a_tol: float, bound: tuple[int, float] | None = None
+) -> np.ndarray | None:
     """The lowest ``n_q`` modes by `partcb.linalg.blockeig.block_eigsh`, or None.
+
+    ``bound = (n_target, bound_tol)``: the block solver also stops once the lowest
+    ``n_target`` pairs' bounds, as the certificate computes them, are within
+    ``bound_tol`` (`block_eigsh`'s ``bound``).
 
     The block solve is `Interior.solve` (the ``K_oo`` factor and the Guyan system on the
     retained DOF, at the certificate's shift); None if the restarts run out (ARPACK then
@@ -184,7 +201,8 @@ def block_modes(interior: Interior, M, n_q: int, a_tol: float) -> np.ndarray | N
             # below its tol; the block method stops as soon as the last pair is at tol,
             # which left a certificate above 1e-6 at 200 modes of the 1e5 lattice (one
             # refinement step, 52 s) where ARPACK's pairs needed none
-            r = block_eigsh(solve, M, n_q, sigma=interior.shift, tol=BLOCK_TOL_FACTOR * a_tol)
+            r = block_eigsh(solve, M, n_q, sigma=interior.shift, tol=BLOCK_TOL_FACTOR * a_tol,
+                            bound=bound and (*bound, interior.K))  # fmt: skip
     except BlockEigNoConvergence:
         return None
     return r.X

@@ -263,7 +263,9 @@ def partitioned_basis(
         if start == "lanczos":
             t1 = time.perf_counter()
             q = np.flatnonzero(is_q)
-            T[np.ix_(o, q)] = lanczos_columns(model, interior, q.size, psi_cols, T, tol, solver)
+            T[np.ix_(o, q)] = lanczos_columns(
+                model, interior, q.size, psi_cols, T, tol, solver, n_target
+            )
             times["lanczos"] = time.perf_counter() - t1
         if cutoff_omega2 is None and start == "modes":
             tops = [float(sm.omega2.max()) for sm in subs if sm.n_q]
