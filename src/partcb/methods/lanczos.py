@@ -32,8 +32,6 @@ __all__ = [
     "LANCZOS_TOL_FACTOR",
     "lanczos_columns",
     "BLOCK_EIG_MIN",
-    "BLOCK_EIG_LARGE_N",
-    "BLOCK_EIG_MIN_LARGE",
     "uses_block",
     "block_modes",
     "SLICE_MODES",
@@ -112,7 +110,7 @@ def lanczos_columns(
         n_sl = slices(n_q) if sig == 0.0 else 1
         if n_sl > 1:
             X = sliced_modes(model, OPinv, n_q, a_tol, n_sl, v0, solver)
-        if X is None and uses_block(n_q, N):
+        if X is None and uses_block(n_q):
             bound = (n_target, BOUND_TOL_FACTOR * tol) if n_target and tol else None
             X = block_modes(interior, model.M, n_q, a_tol, bound)
         if X is None:  # one run (or the slices could not prove their count)
@@ -144,23 +142,19 @@ def arpack_ncv(n_q: int, n: int) -> int:
 #: Modal columns from which the Lanczos start solves by blocks (`block_modes`) instead
 #: of ARPACK, on any model. ARPACK reorthogonalises with one vector at a time
 #: (memory-bound) and solves one right-hand side per step; the block method solves a
-#: block at once (13 ms a column in blocks of 28 against 52 ms alone on the 1e5 lattice)
-#: and orthogonalises by matrix products, but solves 1.5-3x as many columns. 1e4 lattice,
-#: in the build (runs alternated): 24 modes 0.50-0.66 s with either, so ARPACK stays;
-#: 104 modes 2.34 s (ARPACK) against 1.18 s (blocks of 16) and 1.55 s (32).
-BLOCK_EIG_MIN = 50
-
-#: Size (DOF) from which the block method is used from `BLOCK_EIG_MIN_LARGE` columns: there a
-#: solve costs more than the dense work around it. 1e5 lattice, 24 modes, the build's
-#: Lanczos stage (runs alternated): ARPACK 5.2-5.5 s (76-89 solves), blocks of 8 4.1-4.3 s
-#: (18 calls); stand-alone (`benchmarks/blockeig.py`) 54 modes 12.8 s against 7.4 s (16).
-BLOCK_EIG_LARGE_N = 50_000
-BLOCK_EIG_MIN_LARGE = 16
+#: block at once (13 ms a column in blocks of 28 against 52 ms alone on the 1e5 lattice),
+#: orthogonalises by matrix products and stops on the targets' bounds, but solves
+#: 1.5-3x as many columns. 1e5 lattice, 24 modes, the build's Lanczos stage: ARPACK
+#: 5.2-5.5 s (76-89 solves), blocks of 8 4.1-4.3 s (18 calls); 1e4 lattice, in the build
+#: (runs alternated, the fastest of three each): 24 modes 0.43-0.47 s against ARPACK's
+#: 0.50-0.57 s, 16 modes 0.38 against 0.40 s; 3e3 DOF, 24 modes, 0.145-0.147 s against
+#: 0.159-0.161 s; 104 modes at 1e4 1.18 s (blocks of 16) against ARPACK's 2.34 s.
+BLOCK_EIG_MIN = 16
 
 
-def uses_block(n_q: int, n: int) -> bool:
-    """Whether ``n_q`` modes of an ``n``-DOF model are found by blocks (else ARPACK)."""
-    return n_q >= BLOCK_EIG_MIN or (n >= BLOCK_EIG_LARGE_N and n_q >= BLOCK_EIG_MIN_LARGE)
+def uses_block(n_q: int) -> bool:
+    """Whether ``n_q`` modes are found by blocks (else ARPACK)."""
+    return n_q >= BLOCK_EIG_MIN
 
 
 #: The block method's tolerance relative to ARPACK's (`block_modes`).

@@ -289,7 +289,7 @@ def choose_defaults(
 
     n_sl = slices(n_q) if DEFAULT_START == "lanczos" else 1
     lanczos = "shift-invert Lanczos"
-    if uses_block(n_q, model.n_dof):
+    if uses_block(n_q):
         lanczos = f"block shift-invert Lanczos (blocks of {default_block(n_q)})"
     how = (
         f"the lowest modes of the full pencil by {lanczos} with K^-1 through the K_oo factor"
