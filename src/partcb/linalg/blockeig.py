@@ -188,7 +188,7 @@ def block_eigsh(
         theta, S = _top_pairs(H[:m, :m], p)
         res = np.linalg.norm(R @ S[j:m, :], axis=0) / np.abs(theta)
         if np.all(res[:k] <= tol) or (
-            bound is not None and _bounded(theta[:k], R @ S[j:m, :k], W, M, sigma, bound)
+            bound is not None and _bounded(theta[:k], R @ S[j:m, :k], W, MV, sigma, bound)
         ):
             break
         if not full:
@@ -293,14 +293,15 @@ def _orthogonalise(W: np.ndarray, M, V: np.ndarray, lo: int, m: int) -> np.ndarr
     return h
 
 
-def _bounded(theta, Z, W, M, sigma, bound) -> bool:
+def _bounded(theta, Z, W, MW, sigma, bound) -> bool:
     """Whether the lowest ``n`` pairs' certificate bounds are at most ``bound_tol``.
 
     The residual of pair ``y`` is ``W Z[:, y]`` (the Krylov relation); the certificate
     measures it in the ``K - sigma M`` norm, scaled by ``sqrt(theta)`` (`ritz_residuals`).
+    ``MW = M W``, which the orthonormalisation has already made.
     """
     n, bound_tol, K = bound
-    KW = K @ W - sigma * (M @ W)
+    KW = K @ W - sigma * MW
     Gw = W.T @ KW
     G = Z.T @ (0.5 * (Gw + Gw.T)) @ Z
     r = np.sqrt(theta)
